@@ -1,0 +1,2 @@
+//! Benches: graph.
+fn main() {}

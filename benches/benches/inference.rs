@@ -1,0 +1,2 @@
+//! Benches: inference.
+fn main() {}

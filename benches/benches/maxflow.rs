@@ -1,0 +1,2 @@
+//! Benches: maxflow.
+fn main() {}

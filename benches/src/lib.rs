@@ -1,0 +1,1 @@
+//! Shared instance generators for the benches (seeded).

@@ -1,0 +1,3 @@
+//! State-similarity graphs for Markov field policies.
+mod error;
+pub use error::GraphError;
