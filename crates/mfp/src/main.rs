@@ -1,2 +1,181 @@
-//! The `mfp` command line.
-fn main() {}
+//! The `mfp` command line (DESIGN.md §6).
+//!
+//! With `--json`, every subcommand prints one JSON object on one line, the last line of
+//! stdout; progress and logs go to stderr. Bad input exits non-zero with a one-line error.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+use mfp::commands::{self, CliError};
+
+/// Markov field policies: learning, experiments and the MRF inference engine.
+#[derive(Debug, Parser)]
+#[command(name = "mfp", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Maximum flow of a DIMACS max-flow file (`.max`, optionally gzip) by Boykov–Kolmogorov.
+    Maxflow {
+        /// The DIMACS file.
+        file: PathBuf,
+        /// Capacity type: `auto` picks i32 when every capacity is an integer and the total
+        /// fits, i64 for larger integers, f64 otherwise.
+        #[arg(long, default_value = "auto")]
+        capacity: commands::CapacityChoice,
+        /// Solve this many times (from the same built graph) and report the median time.
+        #[arg(long, default_value_t = 1)]
+        repeat: usize,
+        /// Print one JSON object as the last line of stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Minimise (or sample) the energy of a pairwise MRF read from `.mrf` or `.uai` (optionally gzip).
+    Infer {
+        /// The model file.
+        file: PathBuf,
+        /// The algorithm.
+        #[arg(long, default_value = "expansion")]
+        algo: commands::Algo,
+        /// What expansion and swap moves do with non-submodular terms.
+        #[arg(long, default_value = "truncate")]
+        nonsubmodular: commands::NonSubmodularChoice,
+        /// Label order of expansion and swap sweeps.
+        #[arg(long, default_value = "sequential")]
+        order: commands::OrderChoice,
+        /// Seed of the random label order and of the Gibbs sampler.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Upper bound on the number of sweeps (Gibbs: the number of sweeps).
+        #[arg(long, default_value_t = 1000)]
+        max_sweeps: usize,
+        /// Gibbs temperature τ (P(x) ∝ exp(−E(x)/τ)).
+        #[arg(long, default_value_t = 1.0)]
+        temperature: f64,
+        /// Solve connected components in parallel (on by default).
+        #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+        components: bool,
+        /// Write the final labelling, one label per line, to this file.
+        #[arg(long)]
+        labels_out: Option<PathBuf>,
+        /// Solve this many times and report the median time.
+        #[arg(long, default_value_t = 1)]
+        repeat: usize,
+        /// Print one JSON object as the last line of stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write seeded instances (DIMACS, `.mrf`, `.uai`) and an index to a folder.
+    Generate {
+        /// Which set: `peers` (the instances of scripts/compare_peers.py) or `examples`.
+        suite: commands::Suite,
+        /// Output folder (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Smaller set (no 1024² graphs, no 64-label models).
+        #[arg(long)]
+        quick: bool,
+        /// Print one JSON object as the last line of stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Restore a noisy synthetic image with every minimiser and compare them (a first run).
+    Demo {
+        /// Output folder for the images (PGM) and `metrics.json`.
+        #[arg(long, default_value = "results/demo")]
+        out: PathBuf,
+        /// Image side in pixels.
+        #[arg(long, default_value_t = 128)]
+        side: usize,
+        /// Number of grey levels (labels).
+        #[arg(long, default_value_t = 16)]
+        labels: u32,
+        /// Seed of the synthetic image.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Print one JSON object as the last line of stdout.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn run(cli: Cli) -> Result<(serde_json::Value, bool), CliError> {
+    match cli.command {
+        Command::Maxflow {
+            file,
+            capacity,
+            repeat,
+            json,
+        } => Ok((commands::maxflow(&file, capacity, repeat)?, json)),
+        Command::Infer {
+            file,
+            algo,
+            nonsubmodular,
+            order,
+            seed,
+            max_sweeps,
+            temperature,
+            components,
+            labels_out,
+            repeat,
+            json,
+        } => {
+            let opts = commands::InferOptions {
+                algo,
+                nonsubmodular,
+                order,
+                seed,
+                max_sweeps,
+                temperature,
+                components,
+                labels_out,
+                repeat,
+            };
+            Ok((commands::infer(&file, &opts)?, json))
+        }
+        Command::Generate {
+            suite,
+            out,
+            quick,
+            json,
+        } => Ok((commands::generate(suite, &out, quick)?, json)),
+        Command::Demo {
+            out,
+            side,
+            labels,
+            seed,
+            json,
+        } => Ok((commands::demo(&out, side, labels, seed)?, json)),
+    }
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .init();
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok((value, json)) => {
+            if json {
+                println!("{value}");
+            } else {
+                println!("{}", commands::human(&value));
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            let msg = e.to_string().replace('\n', " ");
+            eprintln!("mfp: error: {msg}");
+            ExitCode::FAILURE
+        }
+    }
+}

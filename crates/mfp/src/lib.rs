@@ -1,0 +1,10 @@
+//! The `mfp` program as a library: the subcommands of DESIGN.md §6 as functions that return
+//! their JSON result, and the seeded instances the benches and peer comparisons share.
+//!
+//! ```
+//! let mrf = mfp::instances::denoise(8, 4, mfp::instances::LabelCost::Potts, 1).unwrap();
+//! assert_eq!(mrf.num_sites(), 64);
+//! ```
+
+pub mod commands;
+pub mod instances;
