@@ -155,60 +155,21 @@ pub(crate) struct ExactComponents {
 }
 
 impl ExactComponents {
-    /// Splits `mrf` along its active edges (union-find with path halving and union by size).
+    /// Splits `mrf` along its active edges.
     pub(crate) fn new(mrf: &PairwiseMrf) -> Self {
         let n = mrf.num_sites();
-        let mut parent: Vec<u32> = (0..n as u32).collect();
-        let mut size = vec![1u32; n];
-        fn find(parent: &mut [u32], mut x: u32) -> u32 {
-            while parent[x as usize] != x {
-                let gp = parent[parent[x as usize] as usize];
-                parent[x as usize] = gp;
-                x = gp;
-            }
-            x
-        }
-        for e in mrf.edges() {
-            if e.weight == 0.0 {
-                continue;
-            }
-            let (a, b) = (find(&mut parent, e.i), find(&mut parent, e.j));
-            if a != b {
-                let (big, small) = if size[a as usize] >= size[b as usize] {
-                    (a, b)
-                } else {
-                    (b, a)
-                };
-                parent[small as usize] = big;
-                size[big as usize] += size[small as usize];
-            }
-        }
-        // Component ids in order of first appearance, i.e. by smallest site.
-        let mut comp_of_root = vec![u32::MAX; n];
-        let mut comp = vec![0u32; n];
-        let mut counts: Vec<usize> = Vec::new();
-        for p in 0..n {
-            let r = find(&mut parent, p as u32) as usize;
-            if comp_of_root[r] == u32::MAX {
-                comp_of_root[r] = counts.len() as u32;
-                counts.push(0);
-            }
-            comp[p] = comp_of_root[r];
-            counts[comp[p] as usize] += 1;
-        }
-        let mut offsets = Vec::with_capacity(counts.len() + 1);
-        offsets.push(0);
-        for &c in &counts {
-            offsets.push(offsets.last().copied().unwrap_or(0) + c);
-        }
-        let mut fill = offsets.clone();
-        let mut sites = vec![0u32; n];
+        let active = mrf
+            .edges()
+            .iter()
+            .filter(|e| e.weight != 0.0)
+            .map(|e| (e.i, e.j));
+        // The model has validated its edges, so no endpoint is out of range.
+        let (offsets, sites) = mrf_graph::connected_components(n, active).members_csr();
         let mut local = vec![0u32; n];
-        for p in 0..n {
-            let c = comp[p] as usize;
-            local[p] = (fill[c] - offsets[c]) as u32;
-            sites[fill[c]] = p as u32;
-            fill[c] += 1;
+        for w in offsets.windows(2) {
+            for (k, &p) in sites[w[0]..w[1]].iter().enumerate() {
+                local[p as usize] = k as u32;
+            }
         }
         Self {
             sites,
