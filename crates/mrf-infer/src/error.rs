@@ -39,6 +39,14 @@ pub enum InferError {
         /// Number of sites in the model.
         sites: usize,
     },
+    /// A max-flow node id outside `0..nodes`.
+    #[error("max-flow node {node} out of range for a graph with {nodes} nodes")]
+    NodeOutOfRange {
+        /// The offending id.
+        node: usize,
+        /// Number of nodes in the graph.
+        nodes: usize,
+    },
     /// A label outside the site's label set.
     #[error("label {label} at site {site} out of range: the site has {labels} labels")]
     LabelOutOfRange {
