@@ -1,1 +1,7 @@
-//! Integration tests of `mrf-graph`.
+//! Integration tests of `mrf-graph`, one module per area.
+
+mod components;
+mod geodesic;
+mod graph;
+mod kernel;
+mod knn;
