@@ -6,9 +6,12 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use mrf_infer::{
-    Capacity, DimacsProblem, Expansion, Icm, InferError, Label, LabelOrder, MaxFlow,
-    MinimizeParams, NonSubmodular, PairwiseMrf, Solution, Swap,
+    Capacity, DimacsProblem, Exact, ExactParams, Expansion, GibbsParams, GibbsSampler,
+    GibbsSchedule, Icm, InferError, Label, LabelOrder, MaxFlow, MinimizeParams, NonSubmodular,
+    PairwiseMrf, Solution, Swap, Termination,
 };
+use rand::SeedableRng;
+use rand::rngs::ChaCha8Rng;
 use serde_json::{Value, json};
 
 use crate::instances::{self, GridWeights, LabelCost};
@@ -92,17 +95,17 @@ pub enum CapacityChoice {
     F64,
 }
 
-fn solve_flow<C: Capacity>(problem: &DimacsProblem, repeat: usize) -> (f64, f64) {
+fn solve_flow<C: Capacity>(problem: &DimacsProblem, repeat: usize) -> Result<(f64, f64), CliError> {
     let mut times = Vec::with_capacity(repeat);
     let mut flow = 0.0;
     for _ in 0..repeat {
-        let (mut graph, constant): (MaxFlow<C>, f64) = problem.to_maxflow::<C>();
+        let (mut graph, constant): (MaxFlow<C>, f64) = problem.try_to_maxflow::<C>()?;
         let t = Instant::now();
         let f = graph.maxflow();
         times.push(t.elapsed().as_secs_f64());
         flow = f.to_f64() + constant;
     }
-    (flow, median(times))
+    Ok((flow, median(times)))
 }
 
 /// `mfp maxflow FILE`: `{"flow", "solve_seconds", "nodes", "arcs", ...}`. `solve_seconds` spans
@@ -119,24 +122,11 @@ pub fn maxflow(file: &Path, capacity: CapacityChoice, repeat: usize) -> Result<V
         CapacityChoice::Auto => CapacityChoice::F64,
         c => c,
     };
-    if choice != CapacityChoice::F64 && !problem.integral {
-        return Err(CliError::Invalid {
-            name: "--capacity",
-            reason: format!("{} has non-integer capacities; use f64", file.display()),
-        });
-    }
+    // `try_to_maxflow` refuses a capacity type that cannot represent the problem exactly.
     let (flow, solve_seconds) = match choice {
-        CapacityChoice::I32 => {
-            if total > i32::MAX as f64 {
-                return Err(CliError::Invalid {
-                    name: "--capacity",
-                    reason: format!("total capacity {total} overflows i32; use i64"),
-                });
-            }
-            solve_flow::<i32>(&problem, repeat)
-        }
-        CapacityChoice::I64 => solve_flow::<i64>(&problem, repeat),
-        _ => solve_flow::<f64>(&problem, repeat),
+        CapacityChoice::I32 => solve_flow::<i32>(&problem, repeat)?,
+        CapacityChoice::I64 => solve_flow::<i64>(&problem, repeat)?,
+        _ => solve_flow::<f64>(&problem, repeat)?,
     };
     Ok(json!({
         "flow": flow,
@@ -223,10 +213,48 @@ pub fn solve_model(mrf: &PairwiseMrf, opts: &InferOptions) -> Result<Solution, C
         Algo::Expansion => run_minimizer(mrf, opts.components, &params, || Expansion::new(policy))?,
         Algo::Swap => run_minimizer(mrf, opts.components, &params, || Swap::new(policy))?,
         Algo::Icm => run_minimizer(mrf, opts.components, &params, Icm::new)?,
-        Algo::Exact => crate::engine::exact(mrf, &params)?,
-        Algo::Gibbs => crate::engine::gibbs(mrf, opts.temperature, opts.max_sweeps, opts.seed)?,
+        Algo::Exact => {
+            // The exact solver splits components itself and reaches the optimum in one sweep.
+            let exact = Exact::new(&ExactParams::default().check()?);
+            mrf_infer::minimize(mrf, &mut { exact }, None, &params, &mut ())?
+        }
+        Algo::Gibbs => gibbs_best(mrf, opts.temperature, opts.max_sweeps, opts.seed)?,
     };
     Ok(solution)
+}
+
+/// Gibbs sampling at temperature `tau` for `sweeps` chromatic sweeps from all labels 0,
+/// seeded; returns the lowest-energy labelling visited (the first one on ties).
+fn gibbs_best(mrf: &PairwiseMrf, tau: f64, sweeps: usize, seed: u64) -> Result<Solution, CliError> {
+    let params = GibbsParams::default()
+        .tau(tau)
+        .sweeps(sweeps)
+        .burn_in(0)
+        .schedule(GibbsSchedule::Chromatic)
+        .store_samples(false)
+        .check()?;
+    let mut sampler = GibbsSampler::new(mrf, params);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut labels = vec![0; mrf.num_sites()];
+    let mut best = labels.clone();
+    let mut best_energy = mrf.energy(&labels)?;
+    let mut trace = vec![best_energy];
+    for _ in 0..sweeps {
+        sampler.sweep(&mut labels, &mut rng)?;
+        let e = mrf.energy_unchecked(&labels);
+        trace.push(e);
+        if e < best_energy {
+            best_energy = e;
+            best.copy_from_slice(&labels);
+        }
+    }
+    Ok(Solution {
+        labels: best,
+        energy: best_energy,
+        sweeps,
+        termination: Termination::MaxSweeps,
+        trace,
+    })
 }
 
 fn run_minimizer<S, F>(
@@ -350,7 +378,7 @@ pub fn generate(suite: Suite, out: &Path, quick: bool) -> Result<Value, CliError
             add_flow("grid64_contrast_int", instances::grid_segmentation(64, GridWeights::Contrast, true, 1))?;
         }
     }
-    let mut add_model = |list: &mut Vec<Value>, name: &str, mrf: PairwiseMrf, uai: bool| -> Result<(), CliError> {
+    let add_model = |list: &mut Vec<Value>, name: &str, mrf: PairwiseMrf, uai: bool| -> Result<(), CliError> {
         let file = format!("{name}.mrf");
         mrf_infer::write_mrf(&out.join(&file), &mrf)?;
         let mut entry = json!({"name": name, "file": file, "sites": mrf.num_sites(), "labels": mrf.max_labels()});

@@ -223,7 +223,7 @@ pub fn knn_segmentation(n: usize, dim: usize, k: usize, integral: bool, seed: u6
     let image: Vec<f64> = (0..n)
         .map(|i| {
             let r2: f64 = (0..dim).map(|d| (points[i * dim + d] - 0.5).powi(2)).sum();
-            let level = if r2 <= 0.35 * 0.35 { 180.0 } else { 70.0 };
+            let level: f64 = if r2 <= 0.35 * 0.35 { 180.0 } else { 70.0 };
             (level + normal.sample(&mut rng)).clamp(0.0, 255.0)
         })
         .collect();
