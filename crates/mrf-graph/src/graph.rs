@@ -60,38 +60,48 @@ impl Graph {
                 });
             }
         }
-        // Sorting edge indices by (unordered pair, input position) puts repetitions next to one
-        // another, each group led by its first occurrence.
-        let key = |e: usize| {
-            let (i, j, _) = edges[e];
-            (i.min(j), i.max(j))
-        };
-        let mut order: Vec<usize> = (0..edges.len()).collect();
-        order.sort_unstable_by_key(|&e| (key(e), e));
+        // Each edge goes into the rows of both ends with its input position; sorting each row
+        // by (neighbour, position) puts repetitions of a pair next to one another, led by the
+        // first occurrence. Rows are short, so this beats one global sort of the edge list.
+        let mut offsets = vec![0usize; num_nodes + 1];
+        for &(i, j, _) in edges {
+            offsets[i as usize + 1] += 1;
+            offsets[j as usize + 1] += 1;
+        }
+        for v in 0..num_nodes {
+            offsets[v + 1] += offsets[v];
+        }
+        let mut cursor = offsets[..num_nodes].to_vec();
+        let mut entries = vec![(0u32, 0usize); 2 * edges.len()];
+        for (e, &(i, j, _)) in edges.iter().enumerate() {
+            entries[cursor[i as usize]] = (j, e);
+            cursor[i as usize] += 1;
+            entries[cursor[j as usize]] = (i, e);
+            cursor[j as usize] += 1;
+        }
         // Within a group the second entry is its earliest repetition; report the earliest of all.
-        let mut duplicate: Option<(usize, usize)> = None;
-        let mut leader = usize::MAX;
-        for (p, &e) in order.iter().enumerate() {
-            if p == 0 || key(order[p - 1]) != key(e) {
-                leader = e;
-            } else if order[p - 1] == leader && duplicate.is_none_or(|(d, _)| e < d) {
-                duplicate = Some((e, leader));
+        let mut duplicate: Option<(usize, usize, usize, usize)> = None;
+        for v in 0..num_nodes {
+            let row = &mut entries[offsets[v]..offsets[v + 1]];
+            row.sort_unstable();
+            for p in 1..row.len() {
+                let ((u, first), (u2, edge)) = (row[p - 1], row[p]);
+                let group_leader = p == 1 || row[p - 2].0 != u;
+                if u == u2 && group_leader && duplicate.is_none_or(|(d, ..)| edge < d) {
+                    duplicate = Some((edge, first, v.min(u as usize), v.max(u as usize)));
+                }
             }
         }
-        if let Some((edge, first)) = duplicate {
-            let (i, j) = key(edge);
-            return Err(GraphError::DuplicateEdge {
-                edge,
-                first,
-                i: i as usize,
-                j: j as usize,
-            });
+        if let Some((edge, first, i, j)) = duplicate {
+            return Err(GraphError::DuplicateEdge { edge, first, i, j });
         }
-        let sorted = order.into_iter().map(|e| {
-            let (i, j) = key(e);
-            (i, j, edges[e].2)
-        });
-        Ok(Graph::from_sorted_unique(num_nodes, edges.len(), sorted))
+        let targets = entries.iter().map(|&(u, _)| u).collect();
+        let weights = entries.iter().map(|&(_, e)| edges[e].2).collect();
+        Ok(Graph {
+            offsets,
+            targets,
+            weights,
+        })
     }
 
     /// Builds the CSR arrays from edges `(i, j, w)` with `i < j`, sorted lexicographically and
