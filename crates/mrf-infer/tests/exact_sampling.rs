@@ -294,7 +294,7 @@ fn icm_through_the_driver_converges() {
     .unwrap();
     assert_eq!(sol.termination.as_str(), "converged");
     assert!(sol.trace.windows(2).all(|w| w[1] <= w[0]));
-    assert!(sol.energy <= mrf.energy(&vec![0; 30]).unwrap());
+    assert!(sol.energy <= mrf.energy(&[0; 30]).unwrap());
 }
 
 #[test]

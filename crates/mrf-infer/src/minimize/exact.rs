@@ -23,7 +23,7 @@ use rayon::prelude::*;
 
 use crate::error::{InferError, Result};
 use crate::minimize::MoveStep;
-use crate::model::{Label, Neighbor, PairwiseMrf};
+use crate::model::{Label, Neighbor, PairwiseCost, PairwiseMrf};
 
 /// Which exact algorithm solves a component.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -119,19 +119,13 @@ impl ExactParams {
 }
 
 /// Checked [`ExactParams`].
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct ValidExactParams(ExactParams);
 
 impl ValidExactParams {
     /// The checked parameters.
     pub fn get(&self) -> &ExactParams {
         &self.0
-    }
-}
-
-impl Default for ValidExactParams {
-    fn default() -> Self {
-        ValidExactParams(ExactParams::default())
     }
 }
 
@@ -238,6 +232,144 @@ pub(crate) fn first_argmin(values: &[f64]) -> usize {
 }
 
 // ---------------------------------------------------------------------------------------
+// Edge costs seen from one end.
+
+/// The cost `V_e` of one incident edge seen from one of its ends, with the cost type and the
+/// table position resolved once, so that loops over labels do not re-dispatch on the model.
+/// [`EdgeView::cost`] evaluates `w_e · c(·, ·)` with the same operations, in the same order, as
+/// [`PairwiseMrf::pairwise_from`], so the two agree bit for bit.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum EdgeView<'a> {
+    /// `w·λ·[a ≠ b]`.
+    Potts {
+        /// Edge weight.
+        w: f64,
+        /// λ.
+        lambda: f64,
+    },
+    /// `w·λ·min(|a − b|, T)`.
+    Linear {
+        /// Edge weight.
+        w: f64,
+        /// λ.
+        lambda: f64,
+        /// T.
+        t: f64,
+    },
+    /// `w·λ·min((a − b)², T)`.
+    Quadratic {
+        /// Edge weight.
+        w: f64,
+        /// λ.
+        lambda: f64,
+        /// T.
+        t: f64,
+    },
+    /// `w·T[mine·s_m + other·s_o]` for a (shared or per-edge) table.
+    Table {
+        /// Edge weight.
+        w: f64,
+        /// The edge's table.
+        values: &'a [f64],
+        /// Stride of this end's label.
+        mine: usize,
+        /// Stride of the other end's label.
+        other: usize,
+    },
+}
+
+impl<'a> EdgeView<'a> {
+    /// The view of `nb`'s edge from the site whose neighbour list holds `nb`.
+    pub(crate) fn new(mrf: &'a PairwiseMrf, nb: &Neighbor) -> Self {
+        let e = nb.edge as usize;
+        let edge = &mrf.edges()[e];
+        let w = edge.weight;
+        match mrf.cost() {
+            PairwiseCost::Potts { lambda } => EdgeView::Potts { w, lambda: *lambda },
+            PairwiseCost::TruncatedLinear { lambda, truncation } => EdgeView::Linear {
+                w,
+                lambda: *lambda,
+                t: *truncation,
+            },
+            PairwiseCost::TruncatedQuadratic { lambda, truncation } => EdgeView::Quadratic {
+                w,
+                lambda: *lambda,
+                t: *truncation,
+            },
+            PairwiseCost::Table { labels, values } => {
+                let (mine, other) = if nb.is_first {
+                    (*labels, 1)
+                } else {
+                    (1, *labels)
+                };
+                EdgeView::Table {
+                    w,
+                    values,
+                    mine,
+                    other,
+                }
+            }
+            PairwiseCost::PerEdge { offsets, values } => {
+                let lj = mrf.num_labels(edge.j as usize);
+                let (mine, other) = if nb.is_first { (lj, 1) } else { (1, lj) };
+                EdgeView::Table {
+                    w,
+                    values: &values[offsets[e]..offsets[e + 1]],
+                    mine,
+                    other,
+                }
+            }
+        }
+    }
+
+    /// `V_e` with this end labelled `mine` and the other `other`.
+    #[inline]
+    pub(crate) fn cost(&self, mine: Label, other: Label) -> f64 {
+        match *self {
+            EdgeView::Potts { w, lambda } => w * if mine == other { 0.0 } else { lambda },
+            EdgeView::Linear { w, lambda, t } => {
+                w * (lambda * (mine.abs_diff(other) as f64).min(t))
+            }
+            EdgeView::Quadratic { w, lambda, t } => {
+                let d = mine.abs_diff(other) as f64;
+                w * (lambda * (d * d).min(t))
+            }
+            EdgeView::Table {
+                w,
+                values,
+                mine: sm,
+                other: so,
+            } => w * values[mine as usize * sm + other as usize * so],
+        }
+    }
+}
+
+/// `out[a] = U_p(a) + Σ_{q∈N(p)} V_pq(a, x_q)` for every label `a` of site `p` (`out` has
+/// `L_p` entries): [`PairwiseMrf::local_energy`] for all labels at once, neighbour by
+/// neighbour, summed in the same order and so bit-identical to it.
+#[inline]
+pub(crate) fn conditional_energies(mrf: &PairwiseMrf, p: usize, labels: &[Label], out: &mut [f64]) {
+    out.copy_from_slice(mrf.unary(p));
+    for nb in mrf.neighbors(p) {
+        let xo = labels[nb.site as usize];
+        match EdgeView::new(mrf, nb) {
+            EdgeView::Potts { w, lambda } => {
+                let differ = w * lambda;
+                let same = w * 0.0;
+                for (a, e) in out.iter_mut().enumerate() {
+                    *e += if a as Label == xo { same } else { differ };
+                }
+            }
+            view => {
+                for (a, e) in out.iter_mut().enumerate() {
+                    *e += view.cost(a as Label, xo);
+                }
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
 // Enumeration in Gray-code order.
 
 /// What an enumeration does with the labellings it visits.
@@ -272,6 +404,18 @@ pub(crate) fn gray_enumerate<V: GrayVisitor>(
         .iter()
         .map(|&k| mrf.num_labels(sites[k] as usize) as Label)
         .collect();
+    // The active incident edges of each coordinate, resolved once: (other local site, cost).
+    let mut adj_offsets = Vec::with_capacity(n + 1);
+    adj_offsets.push(0);
+    let mut adj: Vec<(usize, EdgeView<'_>)> = Vec::new();
+    for &k in coords {
+        for nb in mrf.neighbors(sites[k] as usize) {
+            if edge_active(mrf, nb) {
+                adj.push((comps.local(nb.site), EdgeView::new(mrf, nb)));
+            }
+        }
+        adj_offsets.push(adj.len());
+    }
     // Algorithm H: focus pointers `f` (f[n] = n) and directions `up`.
     let mut focus: Vec<usize> = (0..=n).collect();
     let mut up = vec![true; n];
@@ -286,16 +430,13 @@ pub(crate) fn gray_enumerate<V: GrayVisitor>(
         }
         visitor.before_change(j, &x);
         let k = coords[j];
-        let p = sites[k] as usize;
         let old = x[k];
         let new = if up[j] { old + 1 } else { old - 1 };
-        let unary = mrf.unary(p);
+        let unary = mrf.unary(sites[k] as usize);
         let mut delta = unary[new as usize] - unary[old as usize];
-        for nb in mrf.neighbors(p) {
-            if edge_active(mrf, nb) {
-                let other = x[comps.local(nb.site)];
-                delta += mrf.pairwise_from(nb, new, other) - mrf.pairwise_from(nb, old, other);
-            }
+        for (other, view) in &adj[adj_offsets[j]..adj_offsets[j + 1]] {
+            let xo = x[*other];
+            delta += view.cost(new, xo) - view.cost(old, xo);
         }
         x[k] = new;
         energy += delta;
@@ -305,7 +446,7 @@ pub(crate) fn gray_enumerate<V: GrayVisitor>(
             focus[j + 1] = j + 1;
         }
         steps += 1;
-        if steps % RESYNC_STEPS == 0 {
+        if steps.is_multiple_of(RESYNC_STEPS) {
             energy = comps.energy(mrf, c, &x);
         }
     }
@@ -443,6 +584,17 @@ impl Semiring for SoftMin {
     fn value(acc: (f64, f64)) -> f64 {
         acc.0 - acc.1.ln()
     }
+    /// Two passes over a slice (minimum, then `Σ exp(−(x − m))`): one exponential per value and
+    /// no rescaling.
+    #[inline]
+    fn reduce(values: &[f64]) -> f64 {
+        let m = values.iter().copied().fold(f64::INFINITY, f64::min);
+        if m == f64::INFINITY {
+            return m;
+        }
+        let s: f64 = values.iter().map(|&x| (-(x - m)).exp()).sum();
+        m - s.ln()
+    }
 }
 
 /// The greedy elimination order of one component and what it costs.
@@ -477,13 +629,38 @@ fn local_adjacency(mrf: &PairwiseMrf, comps: &ExactComponents, c: usize) -> Vec<
 /// site's table is far beyond any sensible limit anyway, and counting would cost `O(d²)`.
 const FILL_DEGREE_CAP: usize = 64;
 
-/// Greedy elimination order for component `c` (lazy priority queue; after eliminating `v`,
-/// only the scores of `N(v)` and, for min-fill, of their neighbours change).
+/// The elimination order for component `c`: the cheaper (by `Σ_v |C_v|`) of two greedy runs
+/// of the chosen criterion, one free to pick any site and one that grows a single front.
+///
+/// Plain greedy min-fill peels the boundary of a long grid first, so its front runs along the
+/// long side (on an 8×100 grid with 4 labels it builds cliques of 12 sites); the front-growing
+/// run eliminates simplicial sites (no fill) anywhere but otherwise only sites adjacent to the
+/// eliminated region, which sweeps across the short side (cliques of 9 sites, 3.6× less work).
+/// Neither dominates the other, and planning costs far less than eliminating.
 pub(crate) fn plan_elimination(
     mrf: &PairwiseMrf,
     comps: &ExactComponents,
     c: usize,
     params: &ExactParams,
+) -> Result<EliminationPlan> {
+    let free = greedy_elimination(mrf, comps, c, params, false);
+    let front = greedy_elimination(mrf, comps, c, params, true);
+    match (free, front) {
+        (Ok(a), Ok(b)) => Ok(if b.cost < a.cost { b } else { a }),
+        (Ok(a), Err(_)) | (Err(_), Ok(a)) => Ok(a),
+        (Err(e), Err(_)) => Err(e),
+    }
+}
+
+/// One greedy elimination run (lazy priority queue; after eliminating `v`, only the scores of
+/// `N(v)` and, for min-fill, of their neighbours change). With `grow_front`, a site that would
+/// add fill-in is taken only if it neighbours an already eliminated site (unless none does).
+fn greedy_elimination(
+    mrf: &PairwiseMrf,
+    comps: &ExactComponents,
+    c: usize,
+    params: &ExactParams,
+    grow_front: bool,
 ) -> Result<EliminationPlan> {
     let sites = comps.sites(c);
     let n = sites.len();
@@ -515,26 +692,31 @@ pub(crate) fn plan_elimination(
         }
         missing
     };
-    // Key: (table over the limit, primary score, table size, site); smallest first.
-    type Key = (bool, u64, u128, u32);
-    let key = |adj: &[Vec<u32>], w: usize| -> Key {
+    // Key, smallest first: (table over the limit, off the front (front-growing runs only),
+    // primary score, table size, how long ago the site last neighboured an eliminated one,
+    // site). `recency` is 0 for sites no eliminated site has neighboured yet.
+    type Key = (bool, bool, u64, u128, Reverse<u32>, u32);
+    let key = |adj: &[Vec<u32>], w: usize, recency: u32| -> Key {
         let t = table(adj, w);
+        let f = fill(adj, w);
         let primary = match params.order {
-            EliminationOrder::MinFill => fill(adj, w),
+            EliminationOrder::MinFill => f,
             EliminationOrder::MinDegree => adj[w].len() as u64,
         };
-        (t > limit, primary, t, w as u32)
+        let off_front = grow_front && f > 0 && recency == 0;
+        (t > limit, off_front, primary, t, Reverse(recency), w as u32)
     };
 
     let mut stamp = vec![0u32; n];
+    let mut recency = vec![0u32; n];
     let mut heap: BinaryHeap<Reverse<(Key, u32)>> =
-        (0..n).map(|w| Reverse((key(&adj, w), 0u32))).collect();
+        (0..n).map(|w| Reverse((key(&adj, w, 0), 0u32))).collect();
     let mut eliminated = vec![false; n];
     let mut order = Vec::with_capacity(n);
     let mut cost = 0u128;
     let mut touched: Vec<u32> = Vec::new();
     while let Some(Reverse((k, s))) = heap.pop() {
-        let v = k.3 as usize;
+        let v = k.5 as usize;
         if eliminated[v] || s != stamp[v] {
             continue;
         }
@@ -545,10 +727,10 @@ pub(crate) fn plan_elimination(
                      of {} entries after eliminating {} sites, above max_table = {}",
                     sites[0],
                     n,
-                    if k.2 == u128::MAX {
+                    if k.3 == u128::MAX {
                         "more than 2^128".to_string()
                     } else {
-                        k.2.to_string()
+                        k.3.to_string()
                     },
                     order.len(),
                     params.max_table
@@ -557,7 +739,7 @@ pub(crate) fn plan_elimination(
         }
         eliminated[v] = true;
         order.push(v as u32);
-        cost = cost.saturating_add(k.2);
+        cost = cost.saturating_add(k.3);
         let nbrs = std::mem::take(&mut adj[v]);
         for &a in &nbrs {
             let list = &mut adj[a as usize];
@@ -574,9 +756,14 @@ pub(crate) fn plan_elimination(
                 }
             }
         }
+        for &a in &nbrs {
+            recency[a as usize] = order.len() as u32;
+        }
+        // Min-degree scores need only N(v) refreshed, but the fill (and the front) of the
+        // neighbours' neighbours changes too when growing a front.
         touched.clear();
         touched.extend_from_slice(&nbrs);
-        if params.order == EliminationOrder::MinFill {
+        if params.order == EliminationOrder::MinFill || grow_front {
             for &a in &nbrs {
                 touched.extend_from_slice(&adj[a as usize]);
             }
@@ -587,7 +774,7 @@ pub(crate) fn plan_elimination(
             let w = w as usize;
             if !eliminated[w] {
                 stamp[w] = stamp[w].wrapping_add(1);
-                heap.push(Reverse((key(&adj, w), stamp[w])));
+                heap.push(Reverse((key(&adj, w, recency[w]), stamp[w])));
             }
         }
     }
@@ -601,8 +788,22 @@ pub(crate) struct Factor {
     table: Vec<f64>,
 }
 
+/// What an elimination keeps of each bucket besides its scope.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Keep {
+    /// Nothing: only the result `⊕_x` is wanted (`ln Z`), so each table is dropped as soon as
+    /// its message is out.
+    Nothing,
+    /// For each separator assignment, the first label of `v` attaining the row's ⊕ (min-sum
+    /// back-substitution): `|C_v| / L_v` labels instead of the table.
+    Argmin,
+    /// `ψ_v` and `m_v` (calibration, for marginals).
+    Tables,
+}
+
 /// One bucket of the elimination: `ψ_v` over `C_v = S_v ∪ {v}` (the separator `S_v`,
 /// ascending, then `v` as the fastest axis) and the message `m_v = ⊕_v ψ_v` over `S_v`.
+/// A *row* is the `L_v` cells of one separator assignment.
 #[derive(Debug, Clone)]
 pub(crate) struct Bucket {
     /// The eliminated local site `v`.
@@ -611,14 +812,30 @@ pub(crate) struct Bucket {
     pub(crate) scope: Vec<u32>,
     /// Axis lengths of `scope`.
     pub(crate) dims: Vec<usize>,
-    /// `ψ_v`: the sum of the bucket's factors (after a calibration pass, the belief).
+    /// `ψ_v` under [`Keep::Tables`] (after calibration, the belief), else empty.
     pub(crate) table: Vec<f64>,
-    /// `m_v` over `S_v` (one entry if `S_v` is empty).
+    /// `m_v` over `S_v` under [`Keep::Tables`], else empty.
     pub(crate) message: Vec<f64>,
+    /// The argmin label of each row under [`Keep::Argmin`], else empty.
+    pub(crate) argmin: Vec<Label>,
     /// The bucket `m_v` was sent to, or `None` for the last bucket of a component.
     pub(crate) parent: Option<usize>,
     /// Buckets whose messages this bucket received.
     pub(crate) children: Vec<usize>,
+}
+
+impl Bucket {
+    /// `L_v`, the row length.
+    #[inline]
+    fn row_len(&self) -> usize {
+        self.dims[self.dims.len() - 1]
+    }
+
+    /// The separator `S_v` and its axis lengths.
+    fn separator(&self) -> (&[u32], &[usize]) {
+        let k = self.scope.len() - 1;
+        (&self.scope[..k], &self.dims[..k])
+    }
 }
 
 /// Row-major strides of a table with axis lengths `dims`.
@@ -632,14 +849,26 @@ fn row_major_strides(dims: &[usize]) -> Vec<usize> {
     s
 }
 
-/// Walks every cell of a row-major table with axis lengths `dims` (last axis fastest) and
-/// keeps one linear index per target table up to date. Target `t` has stride `strides[t][i]`
-/// along axis `i` (0 if the axis is not in its scope); moving from a cell to the next bumps
-/// exactly one axis `i` and resets the faster ones, which adds the precomputed
-/// `carry[t][i] = strides[t][i] − Σ_{j>i} (dims[j] − 1)·strides[t][j]`.
-fn strided_walk(dims: &[usize], strides: &[Vec<usize>], mut cell: impl FnMut(usize, &[usize])) {
+/// The strides, along the axes of `scope`, of a row-major table over `sub` (0 for the axes of
+/// `scope` that `sub` lacks).
+fn strides_in(scope: &[u32], sub: &[u32], sub_dims: &[usize]) -> Vec<usize> {
+    let own = row_major_strides(sub_dims);
+    scope
+        .iter()
+        .map(|v| sub.iter().position(|u| u == v).map_or(0, |i| own[i]))
+        .collect()
+}
+
+/// Walks the rows of a bucket table, i.e. every assignment of the separator axes `dims`
+/// (row-major, last fastest; one row if there are none), keeping one linear index per target
+/// table up to date: target `t` has stride `strides[t][i]` along separator axis `i`. Moving to
+/// the next row bumps exactly one axis `i` and resets the faster ones, which adds the
+/// precomputed `carry[t][i] = strides[t][i] − Σ_{j>i} (dims[j] − 1)·strides[t][j]`. The
+/// caller's closure handles the `L_v` cells of the row itself, so the odometer runs once per
+/// row, not per cell.
+fn row_walk(dims: &[usize], strides: &[Vec<usize>], mut row: impl FnMut(usize, &[usize])) {
     let k = dims.len();
-    let total: usize = dims.iter().product();
+    let rows: usize = dims.iter().product();
     let targets = strides.len();
     let mut carry = vec![0isize; targets * k];
     for (t, st) in strides.iter().enumerate() {
@@ -651,9 +880,9 @@ fn strided_walk(dims: &[usize], strides: &[Vec<usize>], mut cell: impl FnMut(usi
     }
     let mut counter = vec![0usize; k];
     let mut idx = vec![0usize; targets];
-    for linear in 0..total {
-        cell(linear, &idx);
-        if linear + 1 == total {
+    for r in 0..rows {
+        row(r, &idx);
+        if r + 1 == rows {
             break;
         }
         let mut axis = k - 1;
@@ -666,15 +895,6 @@ fn strided_walk(dims: &[usize], strides: &[Vec<usize>], mut cell: impl FnMut(usi
             idx[t] = (idx[t] as isize + carry[t * k + axis]) as usize;
         }
     }
-}
-
-/// The strides, along the axes of `scope`, of a row-major table over `sub` (`sub ⊆ scope`).
-fn strides_in(scope: &[u32], sub: &[u32], sub_dims: &[usize]) -> Vec<usize> {
-    let own = row_major_strides(sub_dims);
-    scope
-        .iter()
-        .map(|v| sub.iter().position(|u| u == v).map_or(0, |i| own[i]))
-        .collect()
 }
 
 /// The unary and pairwise factors of component `c`, energies times `scale`, parallel edges
@@ -731,14 +951,19 @@ fn component_factors(
 }
 
 /// Bucket elimination of component `c` along `order` in semiring `S`, on energies times
-/// `scale`. Returns the buckets (in elimination order) and `⊕` of the scaled energy over all
-/// labellings of the component (the sum of the root messages).
+/// `scale`. Returns the buckets (in elimination order, keeping what `keep` asks for) and `⊕`
+/// of the scaled energy over all labellings of the component (the sum of the root messages).
+///
+/// Bucket `v` receives every factor whose earliest-eliminated site is `v`; their sum is
+/// `ψ_v(S_v, x_v)`, and `m_v(S_v) = ⊕_{x_v} ψ_v` goes to the bucket of the earliest-eliminated
+/// site of `S_v`.
 pub(crate) fn eliminate<S: Semiring>(
     mrf: &PairwiseMrf,
     comps: &ExactComponents,
     c: usize,
     order: &[u32],
     scale: f64,
+    keep: Keep,
 ) -> (Vec<Bucket>, f64) {
     let sites = comps.sites(c);
     let n = sites.len();
@@ -771,32 +996,53 @@ pub(crate) fn eliminate<S: Semiring>(
         scope.dedup();
         scope.push(v);
         let dims: Vec<usize> = scope.iter().map(|&u| dim(u)).collect();
-        let strides: Vec<Vec<usize>> = factors
-            .iter()
-            .map(|f| {
-                let fd: Vec<usize> = f.scope.iter().map(|&u| dim(u)).collect();
-                strides_in(&scope, &f.scope, &fd)
-            })
-            .collect();
-        let cells: usize = dims.iter().product();
-        let mut table = vec![0.0; cells];
-        strided_walk(&dims, &strides, |cell, idx| {
-            let mut s = 0.0;
-            for (f, &i) in factors.iter().zip(idx) {
-                s += f.table[i];
+        let k = scope.len() - 1;
+        let lv = dims[k];
+        // Each factor's strides along the separator axes (row walk) and along v (in the row).
+        let mut outer: Vec<Vec<usize>> = Vec::with_capacity(factors.len());
+        let mut inner: Vec<usize> = Vec::with_capacity(factors.len());
+        for f in &factors {
+            let fd: Vec<usize> = f.scope.iter().map(|&u| dim(u)).collect();
+            let mut st = strides_in(&scope, &f.scope, &fd);
+            inner.push(st[k]);
+            st.truncate(k);
+            outer.push(st);
+        }
+        let rows: usize = dims[..k].iter().product();
+        let mut table = vec![0.0; rows * lv];
+        let mut message = vec![0.0; rows];
+        let mut argmin = if keep == Keep::Argmin {
+            vec![0 as Label; rows]
+        } else {
+            Vec::new()
+        };
+        row_walk(&dims[..k], &outer, |r, idx| {
+            let cells = &mut table[r * lv..(r + 1) * lv];
+            for ((f, &i), &sv) in factors.iter().zip(idx).zip(&inner) {
+                for (a, cell) in cells.iter_mut().enumerate() {
+                    *cell += f.table[i + a * sv];
+                }
             }
-            table[cell] = s;
+            message[r] = S::reduce(cells);
+            if keep == Keep::Argmin {
+                argmin[r] = first_argmin(cells) as Label;
+            }
         });
-        let lv = dims[dims.len() - 1];
-        let message: Vec<f64> = table.chunks_exact(lv).map(S::reduce).collect();
-        let separator = &scope[..scope.len() - 1];
-        let parent = separator.iter().map(|&u| position[u as usize]).min();
+        let parent = scope[..k].iter().map(|&u| position[u as usize]).min();
         match parent {
             Some(pt) => pending[pt].push(Factor {
-                scope: separator.to_vec(),
-                table: message.clone(),
+                scope: scope[..k].to_vec(),
+                table: if keep == Keep::Tables {
+                    message.clone()
+                } else {
+                    std::mem::take(&mut message)
+                },
             }),
             None => total += message[0],
+        }
+        if keep != Keep::Tables {
+            table = Vec::new();
+            message = Vec::new();
         }
         buckets.push(Bucket {
             var: v,
@@ -804,6 +1050,7 @@ pub(crate) fn eliminate<S: Semiring>(
             dims,
             table,
             message,
+            argmin,
             parent,
             children: Vec::new(),
         });
@@ -816,38 +1063,29 @@ pub(crate) fn eliminate<S: Semiring>(
     (buckets, total)
 }
 
-/// The cell of `bucket`'s table where the separator takes the labels in `x` (local) and `v = 0`.
-fn separator_base(bucket: &Bucket, x: &[Label]) -> usize {
-    let k = bucket.scope.len();
-    let mut base = 0usize;
-    let mut stride = bucket.dims[k - 1];
-    for i in (0..k - 1).rev() {
-        base += x[bucket.scope[i] as usize] as usize * stride;
-        stride *= bucket.dims[i];
-    }
-    base
-}
-
-/// Min-sum back-substitution: in reverse elimination order, each site takes the (first)
-/// label minimising `ψ_v(·, x_{S_v})`, its separator being labelled already.
+/// Min-sum back-substitution (buckets from [`Keep::Argmin`]): in reverse elimination order each
+/// site takes the stored argmin of its row, its separator being labelled already.
 pub(crate) fn back_substitute(buckets: &[Bucket], x: &mut [Label]) {
     for b in buckets.iter().rev() {
-        let lv = b.dims[b.dims.len() - 1];
-        let base = separator_base(b, x);
-        x[b.var as usize] = first_argmin(&b.table[base..base + lv]) as Label;
+        let (sep, sep_dims) = b.separator();
+        let mut row = 0usize;
+        for (&u, &d) in sep.iter().zip(sep_dims) {
+            row = row * d + x[u as usize] as usize;
+        }
+        x[b.var as usize] = b.argmin[row];
     }
 }
 
-/// Calibrates the bucket tree in semiring `S` (root to leaves): each table becomes the belief
-/// `b_v = ψ_v ⊗ δ_v`, where the downward message to a child `w` of `u` is
-/// `δ_w = ⊕_{C_u∖S_w} (b_u ⊘ m_w)` (`⊘` = subtraction, exact because ⊗ = `+` has an inverse).
-/// Returns, per bucket, `⊕` of its belief over `S_v`: a vector over the labels of `v`.
+/// Calibrates the bucket tree in semiring `S` (buckets from [`Keep::Tables`]), root to leaves:
+/// each table becomes the belief `b_v = ψ_v ⊗ δ_v`, where the downward message to a child `w`
+/// of `u` is `δ_w = ⊕_{C_u∖S_w} (b_u ⊘ m_w)` (`⊘` = subtraction, exact because ⊗ = `+` has an
+/// inverse). Returns, per bucket, `⊕` of its belief over `S_v`: a vector over the labels of `v`.
 pub(crate) fn calibrate<S: Semiring>(buckets: &mut [Bucket]) -> Vec<Vec<f64>> {
     let nb = buckets.len();
     let mut down: Vec<Vec<f64>> = vec![Vec::new(); nb];
     let mut site_values: Vec<Vec<f64>> = vec![Vec::new(); nb];
     for t in (0..nb).rev() {
-        let lv = buckets[t].dims[buckets[t].dims.len() - 1];
+        let lv = buckets[t].row_len();
         if buckets[t].parent.is_some() {
             let d = std::mem::take(&mut down[t]);
             for (row, &dv) in buckets[t].table.chunks_exact_mut(lv).zip(&d) {
@@ -864,14 +1102,21 @@ pub(crate) fn calibrate<S: Semiring>(buckets: &mut [Bucket]) -> Vec<Vec<f64>> {
             }
         }
         site_values[t] = per_label.into_iter().map(S::value).collect();
+        let (own_sep, own_dims) = b.separator();
+        let k = own_sep.len();
         for &child in &b.children {
             let cb = &buckets[child];
-            let sep = &cb.scope[..cb.scope.len() - 1];
-            let sep_dims = &cb.dims[..cb.dims.len() - 1];
-            let st = vec![strides_in(&b.scope, sep, sep_dims)];
+            let (sep, sep_dims) = cb.separator();
+            let mut st = strides_in(&b.scope, sep, sep_dims);
+            let sv = st[k];
+            st.truncate(k);
             let mut acc = vec![S::EMPTY; cb.message.len()];
-            strided_walk(&b.dims, &st, |cell, idx| {
-                S::push(&mut acc[idx[0]], b.table[cell] - cb.message[idx[0]]);
+            row_walk(own_dims, &[st], |r, idx| {
+                let cells = &b.table[r * lv..(r + 1) * lv];
+                for (a, &x) in cells.iter().enumerate() {
+                    let j = idx[0] + a * sv;
+                    S::push(&mut acc[j], x - cb.message[j]);
+                }
             });
             down[child] = acc.into_iter().map(S::value).collect();
         }
@@ -885,7 +1130,7 @@ fn elimination_argmin(
     c: usize,
     plan: &EliminationPlan,
 ) -> Vec<Label> {
-    let (buckets, _) = eliminate::<MinSum>(mrf, comps, c, &plan.order, 1.0);
+    let (buckets, _) = eliminate::<MinSum>(mrf, comps, c, &plan.order, 1.0, Keep::Argmin);
     let mut x = vec![0; comps.sites(c).len()];
     back_substitute(&buckets, &mut x);
     x
@@ -1206,6 +1451,62 @@ mod tests {
     }
 
     #[test]
+    fn edge_views_and_conditional_energies_match_the_model_bit_for_bit() {
+        let counts = vec![3u32, 2, 4, 3];
+        let edges = vec![
+            Edge::new(0, 1, 1.5),
+            Edge::new(2, 1, -0.7),
+            Edge::new(3, 2, 0.3),
+            Edge::new(0, 3, 2.0),
+            Edge::new(0, 1, -1.1),
+        ];
+        let unary: Vec<f64> = (0..12).map(|k| (k as f64 * 0.37).sin()).collect();
+        let mut offsets = vec![0usize];
+        let mut values = Vec::new();
+        for e in &edges {
+            let size = (counts[e.i as usize] * counts[e.j as usize]) as usize;
+            let start = values.len();
+            values.extend((0..size).map(|k| ((k + start) as f64 * 0.91).cos()));
+            offsets.push(values.len());
+        }
+        let costs = [
+            PairwiseCost::Potts { lambda: 1.3 },
+            PairwiseCost::TruncatedLinear {
+                lambda: 0.7,
+                truncation: 1.5,
+            },
+            PairwiseCost::TruncatedQuadratic {
+                lambda: -0.4,
+                truncation: 5.0,
+            },
+            PairwiseCost::Table {
+                labels: 4,
+                values: (0..16).map(|k| k as f64 * 0.1 - 0.5).collect(),
+            },
+            PairwiseCost::PerEdge { offsets, values },
+        ];
+        for cost in costs {
+            let mrf = PairwiseMrf::new(counts.clone(), unary.clone(), edges.clone(), cost).unwrap();
+            let x = [2u32, 1, 3, 0];
+            for p in 0..4 {
+                for nb in mrf.neighbors(p) {
+                    let view = EdgeView::new(&mrf, nb);
+                    for a in 0..mrf.num_labels(p) as Label {
+                        for b in 0..mrf.num_labels(nb.site as usize) as Label {
+                            assert_eq!(view.cost(a, b), mrf.pairwise_from(nb, a, b));
+                        }
+                    }
+                }
+                let mut out = vec![0.0; mrf.num_labels(p)];
+                conditional_energies(&mrf, p, &x, &mut out);
+                for (a, &e) in out.iter().enumerate() {
+                    assert_eq!(e, mrf.local_energy(p, a as Label, &x));
+                }
+            }
+        }
+    }
+
+    #[test]
     fn components_split_on_zero_weight_edges() {
         let mrf = PairwiseMrf::uniform(
             5,
@@ -1255,6 +1556,28 @@ mod tests {
             plan_elimination(&mrf, &comps, 0, too_small.get()),
             Err(InferError::TooLarge { .. })
         ));
+    }
+
+    #[test]
+    fn elimination_front_sweeps_the_short_side_of_a_long_grid() {
+        // An 8×40 grid has treewidth 8: a front across the short side needs cliques of 9 sites
+        // (2^9 cells), where plain min-fill, peeling the long boundary, needs 2^12.
+        let mrf = grid(40, 8, 2);
+        let comps = ExactComponents::new(&mrf);
+        let p = ExactParams::default().max_table(1 << 9).check().unwrap();
+        assert!(plan_elimination(&mrf, &comps, 0, p.get()).is_ok());
+        let x = VariableElimination::new(&p).solve(&mrf).unwrap();
+        // Not brute-forceable (2^320); no single-site change may improve on the optimum.
+        let e = mrf.energy(&x).unwrap();
+        for p in 0..mrf.num_sites() {
+            let mut y = x.clone();
+            y[p] = 1 - y[p];
+            assert!(
+                mrf.energy(&y).unwrap() >= e - 1e-9,
+                "site {p}: {} < {e}",
+                mrf.energy(&y).unwrap()
+            );
+        }
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! Iterated conditional modes (Besag 1986).
 
 use crate::error::Result;
-use crate::minimize::MoveStep;
+use crate::minimize::{MoveStep, conditional_energies};
 use crate::model::{Label, PairwiseMrf};
 
 /// Iterated conditional modes: one sweep visits the sites in index order and gives each the
@@ -9,16 +9,19 @@ use crate::model::{Label, PairwiseMrf};
 /// current labels (updated in place, so later sites see earlier changes).
 ///
 /// Ties keep the current label, so a sweep changes a site only for a strict decrease and the
-/// energy never increases. Run by [`crate::minimize`], it stops in a state where no single-site
+/// energy never increases. Run by [`crate::minimize()`], it stops in a state where no single-site
 /// change lowers the energy (a local minimum with respect to single-site moves); each sweep
 /// costs `O(Σ_p L_p · (1 + deg p))`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct Icm;
+#[derive(Debug, Clone, Default)]
+pub struct Icm {
+    /// The local energies of one site, one entry per label (reused across sites and sweeps).
+    energies: Vec<f64>,
+}
 
 impl Icm {
     /// The ICM step.
     pub fn new() -> Self {
-        Icm
+        Self::default()
     }
 }
 
@@ -29,21 +32,18 @@ impl MoveStep for Icm {
 
     fn sweep(&mut self, mrf: &PairwiseMrf, labels: &mut [Label], _order: &[Label]) -> Result<()> {
         mrf.check_labels(labels)?;
+        self.energies.resize(mrf.max_labels(), 0.0);
         for p in 0..mrf.num_sites() {
-            let current = labels[p];
+            let e = &mut self.energies[..mrf.num_labels(p)];
+            conditional_energies(mrf, p, labels, e);
+            let current = labels[p] as usize;
             let mut best = current;
-            let mut best_energy = mrf.local_energy(p, current, labels);
-            for a in 0..mrf.num_labels(p) as Label {
-                if a == current {
-                    continue;
-                }
-                let e = mrf.local_energy(p, a, labels);
-                if e < best_energy {
+            for (a, &ea) in e.iter().enumerate() {
+                if ea < e[best] {
                     best = a;
-                    best_energy = e;
                 }
             }
-            labels[p] = best;
+            labels[p] = best as Label;
         }
         Ok(())
     }
@@ -68,7 +68,7 @@ mod tests {
         )
         .unwrap();
         let mut x = vec![0, 0, 0];
-        Icm.sweep(&mrf, &mut x, &[0, 1]).unwrap();
+        Icm::new().sweep(&mrf, &mut x, &[0, 1]).unwrap();
         assert_eq!(x, vec![1, 1, 1]);
         assert_eq!(mrf.energy(&x).unwrap(), 0.5);
     }
@@ -84,7 +84,7 @@ mod tests {
         )
         .unwrap();
         let mut x = vec![2, 1];
-        Icm.sweep(&mrf, &mut x, &[0, 1, 2]).unwrap();
+        Icm::new().sweep(&mrf, &mut x, &[0, 1, 2]).unwrap();
         assert_eq!(x, vec![2, 1]);
     }
 
@@ -98,6 +98,6 @@ mod tests {
             PairwiseCost::Potts { lambda: 1.0 },
         )
         .unwrap();
-        assert!(Icm.sweep(&mrf, &mut [0, 2], &[0, 1]).is_err());
+        assert!(Icm::new().sweep(&mrf, &mut [0, 2], &[0, 1]).is_err());
     }
 }

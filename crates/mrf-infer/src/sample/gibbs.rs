@@ -20,6 +20,7 @@
 use rayon::prelude::*;
 
 use crate::error::{InferError, Result};
+use crate::minimize::conditional_energies;
 use crate::model::{Label, PairwiseMrf};
 use crate::sample::partition::{Marginals, check_temperature};
 
@@ -183,11 +184,8 @@ fn draw_site(mrf: &PairwiseMrf, p: usize, labels: &[Label], inv_tau: f64, u: f64
     if lp <= STACK_LABELS {
         let mut w = [0.0f64; STACK_LABELS];
         let w = &mut w[..lp];
-        let mut min = f64::INFINITY;
-        for (a, e) in w.iter_mut().enumerate() {
-            *e = mrf.local_energy(p, a as Label, labels);
-            min = min.min(*e);
-        }
+        conditional_energies(mrf, p, labels, w);
+        let min = w.iter().copied().fold(f64::INFINITY, f64::min);
         let mut total = 0.0;
         for e in w.iter_mut() {
             *e = (-(*e - min) * inv_tau).exp();
@@ -455,7 +453,7 @@ mod tests {
         let mrf = ring(7);
         let (offsets, sites) = greedy_colouring(&mrf);
         assert_eq!(offsets.len() - 1, 3, "an odd ring needs three colours");
-        let mut colour = vec![0; 7];
+        let mut colour = [0; 7];
         for c in 0..offsets.len() - 1 {
             for &p in &sites[offsets[c]..offsets[c + 1]] {
                 colour[p as usize] = c;

@@ -17,8 +17,8 @@
 //! models. On a model without edges one sweep is exact.
 
 use crate::error::{InferError, Result};
-use crate::minimize::Termination;
-use crate::model::{Label, PairwiseCost, PairwiseMrf};
+use crate::minimize::{EdgeView, Termination};
+use crate::model::{Label, PairwiseMrf};
 use crate::sample::partition::{Marginals, check_temperature, softmax_neg};
 
 /// Mean-field parameters, unchecked; [`MeanFieldParams::check`] validates them.
@@ -123,24 +123,31 @@ pub struct MeanField {
     pub max_change: f64,
 }
 
-/// `Σ_b q(b)·V(a, b)` seen from a site with label `a` across the edge of `nb` (Potts in `O(1)`).
+/// Adds `Σ_b q(b)·V(a, b)` to `field[a]` for every label `a` of the site whose neighbour list
+/// holds `nb` (`q_other` = the neighbour's distribution); Potts in `O(L)` instead of `O(L²)`.
 #[inline]
-fn expected_pairwise(
+fn add_expected_pairwise(
     mrf: &PairwiseMrf,
     nb: &crate::model::Neighbor,
-    a: Label,
     q_other: &[f64],
-) -> f64 {
-    if let PairwiseCost::Potts { lambda } = *mrf.cost() {
-        // Σ_b q(b) λ[a ≠ b] = λ (1 − q(a)).
-        let same = q_other.get(a as usize).copied().unwrap_or(0.0);
-        return mrf.edges()[nb.edge as usize].weight * lambda * (1.0 - same);
+    field: &mut [f64],
+) {
+    let view = EdgeView::new(mrf, nb);
+    if let EdgeView::Potts { w, lambda } = view {
+        // Σ_b q(b) λ [a ≠ b] = λ (1 − q(a)).
+        for (a, f) in field.iter_mut().enumerate() {
+            let same = q_other.get(a).copied().unwrap_or(0.0);
+            *f += w * lambda * (1.0 - same);
+        }
+        return;
     }
-    let mut s = 0.0;
-    for (b, &qb) in q_other.iter().enumerate() {
-        s += qb * mrf.pairwise_from(nb, a, b as Label);
+    for (a, f) in field.iter_mut().enumerate() {
+        let mut s = 0.0;
+        for (b, &qb) in q_other.iter().enumerate() {
+            s += qb * view.cost(a as Label, b as Label);
+        }
+        *f += s;
     }
-    s
 }
 
 /// The mean-field lower bound `H(Q) − E_Q[E]/τ` on `ln Z` for the factorised `q`.
@@ -244,12 +251,12 @@ pub fn mean_field(
             let lp = mrf.num_labels(p);
             let field = &mut field[..lp];
             // h_p(a)/τ = (U_p(a) + Σ_{q∈N(p)} Σ_b q_q(b) V_pq(a, b)) / τ
-            for (a, h) in field.iter_mut().enumerate() {
-                let mut e = mrf.unary(p)[a];
-                for nb in mrf.neighbors(p) {
-                    e += expected_pairwise(mrf, nb, a as Label, q.site(nb.site as usize));
-                }
-                *h = e / tau;
+            field.copy_from_slice(mrf.unary(p));
+            for nb in mrf.neighbors(p) {
+                add_expected_pairwise(mrf, nb, q.site(nb.site as usize), field);
+            }
+            for h in field.iter_mut() {
+                *h /= tau;
             }
             let fresh = &mut fresh[..lp];
             softmax_neg(field, fresh);
@@ -278,7 +285,7 @@ pub fn mean_field(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::Edge;
+    use crate::model::{Edge, PairwiseCost};
 
     #[test]
     fn params_are_checked() {

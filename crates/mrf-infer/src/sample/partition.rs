@@ -18,8 +18,8 @@
 
 use crate::error::{InferError, Result};
 use crate::minimize::{
-    ComponentPlan, ExactComponents, GrayVisitor, SoftMin, ValidExactParams, calibrate, eliminate,
-    gray_coords, gray_enumerate, per_component, plan_component,
+    ComponentPlan, ExactComponents, GrayVisitor, Keep, SoftMin, ValidExactParams, calibrate,
+    eliminate, gray_coords, gray_enumerate, per_component, plan_component,
 };
 use crate::model::{Label, PairwiseMrf};
 
@@ -255,7 +255,12 @@ fn eliminate_component(
     tau: f64,
     want_marginals: bool,
 ) -> (f64, Option<Vec<f64>>) {
-    let (mut buckets, total) = eliminate::<SoftMin>(mrf, comps, c, order, 1.0 / tau);
+    let keep = if want_marginals {
+        Keep::Tables
+    } else {
+        Keep::Nothing
+    };
+    let (mut buckets, total) = eliminate::<SoftMin>(mrf, comps, c, order, 1.0 / tau, keep);
     let log_z = -total;
     if !want_marginals {
         return (log_z, None);
