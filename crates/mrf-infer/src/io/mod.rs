@@ -1,5 +1,6 @@
 //! Readers and writers: DIMACS max-flow, UAI `MARKOV`, and the `.mrf` v1 text format
-//! (DESIGN.md §4).
+//! (DESIGN.md §4), plus a writer of toulbar2's `.wcsp` format for exact optima of models
+//! whose costs a UAI file cannot carry to toulbar2.
 //!
 //! Every reader takes plain text or gzip, recognised by the magic bytes `1f 8b` rather than
 //! the file name, reads line by line through one reused buffer, and reports malformed input
@@ -13,12 +14,14 @@ mod dimacs;
 mod mrf_text;
 mod text;
 mod uai;
+mod wcsp;
 
 use std::path::Path;
 
 pub use dimacs::*;
 pub use mrf_text::*;
 pub use uai::*;
+pub use wcsp::*;
 
 use crate::error::{InferError, Result};
 use crate::model::PairwiseMrf;

@@ -34,8 +34,8 @@
 //!
 //! Entries are read with their decimal exponent kept apart (`1e-500` is `−ln` = 1151.3, not
 //! an underflow to zero), so costs far beyond the range of `exp` in `f64` survive a write and
-//! read. `toulbar2` reads such entries as well (it parses them in extended precision, which
-//! reaches `exp(−11356)`).
+//! read. `toulbar2` reads such entries as well up to its extended-precision range
+//! (`exp(±11356)`); see [`write_uai`].
 
 use std::f64::consts::LN_10;
 use std::io::{BufRead, Write};
@@ -563,11 +563,16 @@ fn write_probability(w: &mut dyn Write, cost: f64) -> std::io::Result<()> {
 /// `exp(−V_e(a, b))` with `b` changing fastest, the edge weight included). Factor values are
 /// `exp(−cost)`; where that underflows or overflows `f64` it is written with an explicit
 /// decimal exponent (`3.2e-500`), so [`read_uai`] gives back every cost to within float
-/// precision and the energy of every labelling with it. This is the input from which
-/// `toulbar2 FILE.uai` proves exact optima; it rounds each cost to a fixed point
-/// (`-precision`, 7 decimals by default) after shifting every table's minimum to 0, so its
-/// reported `Optimum` integer is `round(10⁷ · (E(x) − Σ_f min_f))`; compare energies by
-/// evaluating its solution (`-w`) with [`PairwiseMrf::energy`].
+/// precision and the energy of every labelling with it.
+///
+/// This is the input from which `toulbar2 FILE.uai` proves exact optima (MPE). toulbar2
+/// shifts every table's minimum cost to 0 and converts costs to fixed point (`-precision`,
+/// 7 decimals by default), so its reported `Optimum: N` is about `10⁷ · (E(x) − Σ_f min_f)`;
+/// measured with toulbar2 1.1.1 it agrees to about 7 significant digits of the energy, and it
+/// cannot read factor values beyond its extended-precision range (|cost| above about 11356).
+/// Compare energies by evaluating its solution (`-w=FILE`) with [`PairwiseMrf::energy`], and
+/// use [`write_wcsp`](crate::write_wcsp) where costs are large or exact control of the
+/// rounding matters.
 pub fn write_uai(path: impl AsRef<Path>, mrf: &PairwiseMrf) -> Result<()> {
     let n = mrf.num_sites();
     text::write_atomic(path.as_ref(), |w| {
