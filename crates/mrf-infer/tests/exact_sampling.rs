@@ -449,6 +449,158 @@ fn long_chain_against_forward_algorithm_and_viterbi() {
 }
 
 #[test]
+fn narrow_grid_against_column_dynamic_programming() {
+    // An h×w grid (h = 6 rows, w = 30 columns, 2 labels): a column has 2^6 states, so exact
+    // min-sum and sum-product run column by column over 64×64 transitions. Elimination must
+    // find the same minimum and ln Z with tables of at most 2^7 entries (a front across the
+    // short side).
+    let (h, w) = (6usize, 30usize);
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let id = |x: usize, y: usize| (y * w + x) as u32;
+    let mut edges = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            if x + 1 < w {
+                edges.push(Edge::new(
+                    id(x, y),
+                    id(x + 1, y),
+                    rng.random_range(-1.0..1.5),
+                ));
+            }
+            if y + 1 < h {
+                edges.push(Edge::new(
+                    id(x, y),
+                    id(x, y + 1),
+                    rng.random_range(-1.0..1.5),
+                ));
+            }
+        }
+    }
+    let mrf = PairwiseMrf::uniform(
+        h * w,
+        2,
+        (0..2 * h * w)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect(),
+        edges,
+        PairwiseCost::TruncatedQuadratic {
+            lambda: 1.0,
+            truncation: 4.0,
+        },
+    )
+    .unwrap();
+    let tau = 0.7;
+    let bit = |s: usize, y: usize| ((s >> y) & 1) as Label;
+    // Energy of column x in state s (unaries and vertical edges) and of the horizontal edges
+    // between columns x−1 (state r) and x (state s), from the model's edge list.
+    let column = |x: usize, s: usize| -> f64 {
+        let mut e = 0.0;
+        for y in 0..h {
+            e += mrf.unary(id(x, y) as usize)[bit(s, y) as usize];
+        }
+        for (k, edge) in mrf.edges().iter().enumerate() {
+            let (xi, yi) = (edge.i as usize % w, edge.i as usize / w);
+            let (xj, yj) = (edge.j as usize % w, edge.j as usize / w);
+            if xi == x && xj == x {
+                e += mrf.pairwise(k, bit(s, yi), bit(s, yj));
+            }
+        }
+        e
+    };
+    let between = |x: usize, r: usize, s: usize| -> f64 {
+        let mut e = 0.0;
+        for (k, edge) in mrf.edges().iter().enumerate() {
+            let (xi, yi) = (edge.i as usize % w, edge.i as usize / w);
+            let (xj, yj) = (edge.j as usize % w, edge.j as usize / w);
+            if xi + 1 == x && xj == x {
+                e += mrf.pairwise(k, bit(r, yi), bit(s, yj));
+            }
+        }
+        e
+    };
+    let states = 1usize << h;
+    let lse = |terms: &[f64]| {
+        let m = terms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        m + terms.iter().map(|t| (t - m).exp()).sum::<f64>().ln()
+    };
+    let cols: Vec<Vec<f64>> = (0..w)
+        .map(|x| (0..states).map(|s| column(x, s)).collect())
+        .collect();
+    // trans[x][r][s]: horizontal energy between column x−1 in state r and column x in state s.
+    let trans: Vec<Vec<Vec<f64>>> = (0..w)
+        .map(|x| {
+            (0..states)
+                .map(|r| {
+                    (0..states)
+                        .map(|s| if x == 0 { 0.0 } else { between(x, r, s) })
+                        .collect()
+                })
+                .collect()
+        })
+        .collect();
+    // Viterbi, forward (α) and backward (β) recursions in log space.
+    let mut best: Vec<f64> = cols[0].clone();
+    let mut alpha: Vec<Vec<f64>> = vec![cols[0].iter().map(|e| -e / tau).collect()];
+    for x in 1..w {
+        let prev = &alpha[x - 1];
+        best = (0..states)
+            .map(|s| {
+                cols[x][s]
+                    + (0..states)
+                        .map(|r| best[r] + trans[x][r][s])
+                        .fold(f64::INFINITY, f64::min)
+            })
+            .collect();
+        let next: Vec<f64> = (0..states)
+            .map(|s| {
+                let terms: Vec<f64> = (0..states)
+                    .map(|r| prev[r] - trans[x][r][s] / tau)
+                    .collect();
+                -cols[x][s] / tau + lse(&terms)
+            })
+            .collect();
+        alpha.push(next);
+    }
+    let mut beta: Vec<Vec<f64>> = vec![vec![0.0; states]; w];
+    for x in (0..w - 1).rev() {
+        beta[x] = (0..states)
+            .map(|r| {
+                let terms: Vec<f64> = (0..states)
+                    .map(|s| -(trans[x + 1][r][s] + cols[x + 1][s]) / tau + beta[x + 1][s])
+                    .collect();
+                lse(&terms)
+            })
+            .collect();
+    }
+    let want_min = best.iter().copied().fold(f64::INFINITY, f64::min);
+    let want_lz = lse(&alpha[w - 1]);
+    // P(x_{(x, y)} = 1) = Σ_{s: bit y set} exp(α_x(s) + β_x(s) − ln Z).
+    let want_p1 = |x: usize, y: usize| -> f64 {
+        (0..states)
+            .filter(|&s| bit(s, y) == 1)
+            .map(|s| (alpha[x][s] + beta[x][s] - want_lz).exp())
+            .sum()
+    };
+
+    let p = ExactParams::default()
+        .method(ExactMethod::VariableElimination)
+        .max_table(1 << 7)
+        .check()
+        .unwrap();
+    let x = VariableElimination::new(&p).solve(&mrf).unwrap();
+    assert!(close(mrf.energy(&x).unwrap(), want_min, 1e-9));
+    let (lz, marg) = log_partition_and_marginals(&mrf, tau, &p).unwrap();
+    assert!(close(lz, want_lz, 1e-9), "{lz} vs {want_lz}");
+    for y in 0..h {
+        for x in 0..w {
+            let got = marg.site(id(x, y) as usize);
+            assert!((got[0] + got[1] - 1.0).abs() < 1e-12);
+            assert!((got[1] - want_p1(x, y)).abs() < 1e-9, "site ({x}, {y})");
+        }
+    }
+}
+
+#[test]
 fn fragmented_model_splits_into_components() {
     // 500 copies of small random pieces side by side: ln Z adds over pieces and the marginals
     // are the pieces' own.

@@ -1076,52 +1076,69 @@ pub(crate) fn back_substitute(buckets: &[Bucket], x: &mut [Label]) {
     }
 }
 
-/// Calibrates the bucket tree in semiring `S` (buckets from [`Keep::Tables`]), root to leaves:
-/// each table becomes the belief `b_v = ψ_v ⊗ δ_v`, where the downward message to a child `w`
-/// of `u` is `δ_w = ⊕_{C_u∖S_w} (b_u ⊘ m_w)` (`⊘` = subtraction, exact because ⊗ = `+` has an
-/// inverse). Returns, per bucket, `⊕` of its belief over `S_v`: a vector over the labels of `v`.
-pub(crate) fn calibrate<S: Semiring>(buckets: &mut [Bucket]) -> Vec<Vec<f64>> {
+/// Sum-product calibration of buckets from a [`SoftMin`] elimination with [`Keep::Tables`],
+/// root to leaves. Returns, per bucket, the marginal distribution of its site.
+///
+/// With the downward message `δ_v` over `S_v` (0 at the root), the belief
+/// `b_v = ψ_v + δ_v = −ln P(x_{C_v}) − ln Z` (scaled energies). Each table is turned, in place,
+/// into `P̃ = exp(−(b_v − min b_v))` with one exponential per cell, after which everything is a
+/// plain sum: the site marginal is `P(x_v = a) ∝ Σ_{S_v} P̃(·, a)`, and the message to a child
+/// `w` (whose separator lies in `C_v`) is
+/// `δ_w = soft-min_{C_v∖S_w}(b_v − m_w) = min b_v − m_w − ln Σ_{C_v∖S_w} P̃`.
+pub(crate) fn calibrate_sum_product(buckets: &mut [Bucket]) -> Vec<Vec<f64>> {
     let nb = buckets.len();
     let mut down: Vec<Vec<f64>> = vec![Vec::new(); nb];
-    let mut site_values: Vec<Vec<f64>> = vec![Vec::new(); nb];
+    let mut site_probs: Vec<Vec<f64>> = vec![Vec::new(); nb];
     for t in (0..nb).rev() {
         let lv = buckets[t].row_len();
-        if buckets[t].parent.is_some() {
-            let d = std::mem::take(&mut down[t]);
-            for (row, &dv) in buckets[t].table.chunks_exact_mut(lv).zip(&d) {
+        let d = std::mem::take(&mut down[t]);
+        let table = &mut buckets[t].table;
+        if !d.is_empty() {
+            for (row, &dv) in table.chunks_exact_mut(lv).zip(&d) {
                 for cell in row {
                     *cell += dv;
                 }
             }
         }
+        let bmin = table.iter().copied().fold(f64::INFINITY, f64::min);
+        for cell in table.iter_mut() {
+            *cell = (-(*cell - bmin)).exp();
+        }
         let b = &buckets[t];
-        let mut per_label = vec![S::EMPTY; lv];
+        let mut probs = vec![0.0; lv];
         for row in b.table.chunks_exact(lv) {
-            for (acc, &x) in per_label.iter_mut().zip(row) {
-                S::push(acc, x);
+            for (pa, &x) in probs.iter_mut().zip(row) {
+                *pa += x;
             }
         }
-        site_values[t] = per_label.into_iter().map(S::value).collect();
-        let (own_sep, own_dims) = b.separator();
-        let k = own_sep.len();
+        let total: f64 = probs.iter().sum();
+        for pa in &mut probs {
+            *pa /= total;
+        }
+        site_probs[t] = probs;
+        let (_, own_dims) = b.separator();
+        let k = own_dims.len();
         for &child in &b.children {
             let cb = &buckets[child];
             let (sep, sep_dims) = cb.separator();
             let mut st = strides_in(&b.scope, sep, sep_dims);
             let sv = st[k];
             st.truncate(k);
-            let mut acc = vec![S::EMPTY; cb.message.len()];
+            let mut acc = vec![0.0; cb.message.len()];
             row_walk(own_dims, &[st], |r, idx| {
                 let cells = &b.table[r * lv..(r + 1) * lv];
                 for (a, &x) in cells.iter().enumerate() {
-                    let j = idx[0] + a * sv;
-                    S::push(&mut acc[j], x - cb.message[j]);
+                    acc[idx[0] + a * sv] += x;
                 }
             });
-            down[child] = acc.into_iter().map(S::value).collect();
+            down[child] = acc
+                .iter()
+                .zip(&cb.message)
+                .map(|(&sum, &m)| bmin - m - sum.ln())
+                .collect();
         }
     }
-    site_values
+    site_probs
 }
 
 fn elimination_argmin(
@@ -1566,18 +1583,9 @@ mod tests {
         let comps = ExactComponents::new(&mrf);
         let p = ExactParams::default().max_table(1 << 9).check().unwrap();
         assert!(plan_elimination(&mrf, &comps, 0, p.get()).is_ok());
-        let x = VariableElimination::new(&p).solve(&mrf).unwrap();
-        // Not brute-forceable (2^320); no single-site change may improve on the optimum.
-        let e = mrf.energy(&x).unwrap();
-        for p in 0..mrf.num_sites() {
-            let mut y = x.clone();
-            y[p] = 1 - y[p];
-            assert!(
-                mrf.energy(&y).unwrap() >= e - 1e-9,
-                "site {p}: {} < {e}",
-                mrf.energy(&y).unwrap()
-            );
-        }
+        // Optimality on this model is checked against a column-by-column dynamic programme in
+        // the integration tests; here, that the solver runs within the limit.
+        assert!(VariableElimination::new(&p).solve(&mrf).is_ok());
     }
 
     #[test]

@@ -18,8 +18,8 @@
 
 use crate::error::{InferError, Result};
 use crate::minimize::{
-    ComponentPlan, ExactComponents, GrayVisitor, Keep, SoftMin, ValidExactParams, calibrate,
-    eliminate, gray_coords, gray_enumerate, per_component, plan_component,
+    ComponentPlan, ExactComponents, GrayVisitor, Keep, SoftMin, ValidExactParams,
+    calibrate_sum_product, eliminate, gray_coords, gray_enumerate, per_component, plan_component,
 };
 use crate::model::{Label, PairwiseMrf};
 
@@ -271,13 +271,11 @@ fn eliminate_component(
     for &p in sites {
         offsets.push(offsets.last().copied().unwrap_or(0) + mrf.num_labels(p as usize));
     }
-    let per_bucket = calibrate::<SoftMin>(&mut buckets);
+    let per_bucket = calibrate_sum_product(&mut buckets);
     let mut m = vec![0.0; offsets[sites.len()]];
-    for (b, g) in buckets.iter().zip(&per_bucket) {
+    for (b, probs) in buckets.iter().zip(&per_bucket) {
         let k = b.var as usize;
-        // P(x_v = a) ∝ exp(−g(a)), g = soft-min of the belief over the separator.
-        let out = &mut m[offsets[k]..offsets[k + 1]];
-        softmax_neg(g, out);
+        m[offsets[k]..offsets[k + 1]].copy_from_slice(probs);
     }
     (log_z, Some(m))
 }
