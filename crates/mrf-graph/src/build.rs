@@ -5,11 +5,14 @@ use rayon::prelude::*;
 
 use crate::geodesic::knn_geodesic;
 use crate::knn::{
-    as_rows, build_tree, check_kd_input, knn_brute_force, knn_euclidean, nan_distance_error, widen,
-    with_kd_dim,
+    BadDistance, as_rows, build_tree, check_kd_input, knn_brute_force, knn_euclidean,
+    nan_distance_error, widen, with_kd_dim,
 };
 use crate::metric::{Euclidean, Metric, squared_euclidean};
 use crate::{Graph, GraphError, KD_TREE_MAX_DIM, Knn, Points};
+
+/// The edges `(j, d)` from node `i` to nodes `j > i`, sorted by `j`.
+type Row = Vec<(u32, f64)>;
 
 /// How an edge's weight is computed from the distance `d` between its ends.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -282,7 +285,7 @@ impl ValidRadiusGraphParams {
     {
         let n = points.len();
         let r = self.0.radius;
-        let rows: Vec<Result<Vec<(u32, f64)>, (usize, usize, f64)>> = (0..n)
+        let rows: Vec<Result<Row, BadDistance>> = (0..n)
             .into_par_iter()
             .map(|i| {
                 let p = points.point(i);
@@ -307,7 +310,7 @@ impl ValidRadiusGraphParams {
     }
 
     /// Rows of `(j, d)` with `j > i`, sorted by `j`, into a graph.
-    fn assemble(&self, rows: Vec<Vec<(u32, f64)>>) -> Result<Graph, GraphError> {
+    fn assemble(&self, rows: Vec<Row>) -> Result<Graph, GraphError> {
         let n = rows.len();
         let m = rows.iter().map(Vec::len).sum();
         let mut edges = Vec::with_capacity(m);
@@ -327,10 +330,7 @@ impl ValidRadiusGraphParams {
     }
 }
 
-fn radius_rows_kd<const D: usize>(
-    points: Points<'_>,
-    radius: f64,
-) -> Result<Vec<Vec<(u32, f64)>>, GraphError> {
+fn radius_rows_kd<const D: usize>(points: Points<'_>, radius: f64) -> Result<Vec<Row>, GraphError> {
     let rows = as_rows::<D>(points);
     if rows.is_empty() {
         return Ok(Vec::new());
@@ -341,7 +341,7 @@ fn radius_rows_kd<const D: usize>(
         .into_par_iter()
         .map(|i| {
             let q = &rows[i];
-            let mut row: Vec<(u32, f64)> = tree
+            let mut row: Row = tree
                 .query(q)
                 .within::<SquaredEuclidean<f64>>(bound)
                 .unsorted()

@@ -53,7 +53,7 @@ pub struct Knn {
 impl Knn {
     /// Wraps row-major neighbour lists of `k` entries per point.
     pub(crate) fn from_parts(k: usize, indices: Vec<u32>, distances: Vec<f64>) -> Knn {
-        assert!(k > 0 && indices.len() == distances.len() && indices.len() % k == 0);
+        assert!(k > 0 && indices.len() == distances.len() && indices.len().is_multiple_of(k));
         Knn {
             k,
             indices,
@@ -111,7 +111,7 @@ pub(crate) fn check_k(k: usize, n: usize) -> Result<(), GraphError> {
 }
 
 /// A NaN distance, as `(i, j, value)`.
-type BadDistance = (usize, usize, f64);
+pub(crate) type BadDistance = (usize, usize, f64);
 
 pub(crate) fn nan_distance_error((i, j, value): BadDistance) -> GraphError {
     GraphError::NonFinite {
@@ -190,6 +190,7 @@ pub fn knn_kdtree(points: Points<'_>, k: usize) -> Result<Knn, GraphError> {
 }
 
 /// Exact Euclidean k-NN: the k-d tree up to [`KD_TREE_MAX_DIM`] dimensions, brute force above.
+/// Errors as [`knn_kdtree`] (below the limit) or [`knn_brute_force`] (above).
 pub fn knn_euclidean(points: Points<'_>, k: usize) -> Result<Knn, GraphError> {
     if points.dim() <= KD_TREE_MAX_DIM {
         knn_kdtree(points, k)
@@ -283,6 +284,7 @@ fn knn_kd_fixed<const D: usize>(points: Points<'_>, k: usize) -> Result<Knn, Gra
                 } else {
                     tree.query(q)
                         .within::<SquaredEuclidean<f64>>(bound)
+                        .unsorted()
                         .execute()
                         .iter()
                         .for_each(|r| push(r.item));

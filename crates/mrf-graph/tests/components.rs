@@ -80,7 +80,7 @@ fn a_million_edges() {
     let mut edges = Vec::new();
     for r in 0..side {
         for c in 0..side {
-            if c + 1 < side && (r * side + c) % 7 != 0 {
+            if c + 1 < side && !(r * side + c).is_multiple_of(7) {
                 edges.push((id(r, c), id(r, c + 1)));
             }
             if r + 1 < side && r != 499 {

@@ -90,6 +90,19 @@ fn messages_say_what_and_where() {
 }
 
 #[test]
+fn too_many_nodes_for_u32_ids() {
+    let nodes = u32::MAX as usize + 1;
+    assert_eq!(
+        Graph::from_edges(nodes, &[]).unwrap_err(),
+        GraphError::TooManyNodes { nodes }
+    );
+    assert_eq!(
+        Graph::empty(nodes).unwrap_err(),
+        GraphError::TooManyNodes { nodes }
+    );
+}
+
+#[test]
 fn empty_graph_and_isolated_nodes() {
     let g = Graph::from_edges(3, &[]).unwrap();
     assert_eq!((g.num_nodes(), g.num_edges()), (3, 0));

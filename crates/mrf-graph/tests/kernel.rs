@@ -8,8 +8,11 @@ use mrf_graph::{
 };
 use proptest::prelude::*;
 
+/// Edge weights by unordered pair `(min, max)`.
+type EdgeMap = HashMap<(usize, usize), f64>;
+
 /// A random simple graph with positive weights, and its edges as a map `(min, max) → w`.
-fn weighted_graph() -> impl Strategy<Value = (Graph, HashMap<(usize, usize), f64>)> {
+fn weighted_graph() -> impl Strategy<Value = (Graph, EdgeMap)> {
     (1usize..30).prop_flat_map(|n| {
         prop::collection::vec((0..n as u32, 0..n as u32, 0.01f64..2.0), 0..90).prop_map(
             move |raw| {
@@ -33,7 +36,7 @@ fn weighted_graph() -> impl Strategy<Value = (Graph, HashMap<(usize, usize), f64
 /// `K_π` from scratch: `(δ_ij + [i ~ j] w_ij) · sim(a_i, a_j)` over all pairs.
 fn dense_gram<A>(
     n: usize,
-    edges: &HashMap<(usize, usize), f64>,
+    edges: &EdgeMap,
     actions: &[A],
     sim: impl Fn(&A, &A) -> f64,
 ) -> Vec<Vec<f64>> {
@@ -55,7 +58,7 @@ fn dense_gram<A>(
 
 fn check_gram<S: ActionSimilarity>(
     graph: &Graph,
-    edges: &HashMap<(usize, usize), f64>,
+    edges: &EdgeMap,
     sim: S,
     actions: &[S::Action],
     reference: impl Fn(&S::Action, &S::Action) -> f64,
@@ -97,7 +100,7 @@ fn check_gram<S: ActionSimilarity>(
 
 fn graph_with_vectors<T: std::fmt::Debug + Clone>(
     action: impl Strategy<Value = T> + Clone,
-) -> impl Strategy<Value = ((Graph, HashMap<(usize, usize), f64>), Vec<T>, Vec<f64>)> {
+) -> impl Strategy<Value = ((Graph, EdgeMap), Vec<T>, Vec<f64>)> {
     weighted_graph().prop_flat_map(move |(g, map)| {
         let n = g.num_nodes();
         (
