@@ -1,10 +1,101 @@
 //! The Boykov–Kolmogorov solve: growth, augmentation, adoption; fresh and reused trees.
 
-use super::graph::{FIRST_MASK, MARK_BIT, NONE, Node, ORPHAN, TERMINAL};
+use super::graph::{
+    Arc, FIRST_MASK, FREE, LINK_ORPHAN, LINK_TERMINAL, MARK_BIT, NONE, Node, SINK, parent_of,
+};
 use super::{Capacity, MaxFlow};
 
 /// Distance of a node without a valid origin in the adoption stage.
 const INFINITE_D: u32 = u32::MAX;
+
+/// Whether a `parent` value puts its node in the tree `side` (free nodes are in neither).
+#[inline(always)]
+fn in_tree(parent: u32, side: u32) -> bool {
+    parent & 1 == side && parent != FREE
+}
+
+impl<C: Capacity> MaxFlow<C> {
+    // Unchecked access for the hot loops. Every index used with these comes from the
+    // graph's own invariants, never from the caller: node ids stored as arc heads, queue
+    // links and orphans are `< num_nodes` (`add_edge` checks its ends in all builds);
+    // arc ids stored in `adj` and in parent links are `< arcs.len()`, which is even, so
+    // `a ^ 1` is in range too; and `first` holds offsets `≤ adj.len()` and has
+    // `num_nodes + 1` entries while the adjacency is valid, which every solve ensures
+    // first. Debug builds (the test profile included) check each access. Measured on the
+    // 512² grid benches: 6–8% of the solve time.
+
+    #[inline(always)]
+    fn node(&self, i: usize) -> &Node<C> {
+        debug_assert!(i < self.nodes.len());
+        // SAFETY: `i < nodes.len()` by the invariants above.
+        unsafe { self.nodes.get_unchecked(i) }
+    }
+
+    #[inline(always)]
+    fn node_mut(&mut self, i: usize) -> &mut Node<C> {
+        debug_assert!(i < self.nodes.len());
+        // SAFETY: `i < nodes.len()` by the invariants above.
+        unsafe { self.nodes.get_unchecked_mut(i) }
+    }
+
+    #[inline(always)]
+    fn arc(&self, a: usize) -> Arc<C> {
+        debug_assert!(a < self.arcs.len());
+        // SAFETY: `a < arcs.len()` by the invariants above.
+        unsafe { *self.arcs.get_unchecked(a) }
+    }
+
+    #[inline(always)]
+    fn arc_mut(&mut self, a: usize) -> &mut Arc<C> {
+        debug_assert!(a < self.arcs.len());
+        // SAFETY: `a < arcs.len()` by the invariants above.
+        unsafe { self.arcs.get_unchecked_mut(a) }
+    }
+
+    #[inline(always)]
+    fn head(&self, a: usize) -> usize {
+        self.arc(a).head as usize
+    }
+
+    #[inline(always)]
+    fn r_cap(&self, a: usize) -> C {
+        self.arc(a).r_cap
+    }
+
+    /// Adds `delta` to the residual of arc `a` and subtracts it from its sister's.
+    #[inline(always)]
+    fn push(&mut self, a: usize, delta: C) {
+        let arc = self.arc_mut(a);
+        let r = arc.r_cap;
+        arc.r_cap = r - delta;
+        let sister = self.arc_mut(a ^ 1);
+        let r = sister.r_cap;
+        sister.r_cap = r + delta;
+    }
+
+    /// The range of node `i`'s arcs in `adj`.
+    #[inline(always)]
+    fn arc_range(&self, i: usize) -> (usize, usize) {
+        debug_assert!(i + 1 < self.first.len() && self.adj_valid);
+        // SAFETY: `i + 1 < first.len()` by the invariants above.
+        let (start, end) = unsafe {
+            (
+                *self.first.get_unchecked(i) & FIRST_MASK,
+                *self.first.get_unchecked(i + 1) & FIRST_MASK,
+            )
+        };
+        debug_assert!(start <= end && end as usize <= self.adj.len());
+        (start as usize, end as usize)
+    }
+
+    /// The `k`-th entry of `adj`, for `k` in an [`arc_range`](Self::arc_range).
+    #[inline(always)]
+    fn adj_at(&self, k: usize) -> usize {
+        debug_assert!(k < self.adj.len());
+        // SAFETY: `k` lies in a range of `arc_range`, whose end is `≤ adj.len()`.
+        unsafe { *self.adj.get_unchecked(k) as usize }
+    }
+}
 
 impl<C: Capacity> MaxFlow<C> {
     /// Computes the maximum flow with fresh search trees (every node with a residual
@@ -38,26 +129,18 @@ impl<C: Capacity> MaxFlow<C> {
         self.flow
     }
 
-    #[inline(always)]
-    fn range(&self, i: u32) -> (usize, usize) {
-        let i = i as usize;
-        (
-            (self.nodes[i].first & FIRST_MASK) as usize,
-            (self.nodes[i + 1].first & FIRST_MASK) as usize,
-        )
-    }
-
     /// Appends `i` to the active FIFO unless it is already active.
     #[inline(always)]
     fn set_active(&mut self, i: u32) {
-        if self.nodes[i as usize].next == NONE {
-            if self.queue_last != NONE {
-                self.nodes[self.queue_last as usize].next = i;
+        if self.node(i as usize).next == NONE {
+            let last = self.queue_last;
+            if last != NONE {
+                self.node_mut(last as usize).next = i;
             } else {
                 self.queue_first = i;
             }
             self.queue_last = i;
-            self.nodes[i as usize].next = i;
+            self.node_mut(i as usize).next = i;
         }
     }
 
@@ -69,64 +152,89 @@ impl<C: Capacity> MaxFlow<C> {
             if i == NONE {
                 return NONE;
             }
-            let next = self.nodes[i as usize].next;
+            let node = self.node_mut(i as usize);
+            let next = node.next;
+            node.next = NONE;
+            let in_a_tree = node.parent != FREE;
             if next == i {
                 self.queue_first = NONE;
                 self.queue_last = NONE;
             } else {
                 self.queue_first = next;
             }
-            self.nodes[i as usize].next = NONE;
-            if self.nodes[i as usize].parent != NONE {
+            if in_a_tree {
                 return i;
             }
         }
     }
 
+    /// Makes `i` an orphan of its tree, to be adopted first.
     #[inline(always)]
-    fn set_orphan_front(&mut self, i: u32) {
-        self.nodes[i as usize].parent = ORPHAN;
-        self.orphans.push_front(i);
+    fn set_orphan_front(&mut self, i: usize) {
+        let p = &mut self.node_mut(i).parent;
+        *p = parent_of(LINK_ORPHAN, *p & SINK);
+        self.orphans.push_front(i as u32);
     }
 
+    /// Makes `i` an orphan of its tree, to be adopted last.
     #[inline(always)]
-    fn set_orphan_rear(&mut self, i: u32) {
-        self.nodes[i as usize].parent = ORPHAN;
-        self.orphans.push_back(i);
+    fn set_orphan_rear(&mut self, i: usize) {
+        let p = &mut self.node_mut(i).parent;
+        *p = parent_of(LINK_ORPHAN, *p & SINK);
+        self.orphans.push_back(i as u32);
     }
 
     fn clear_marks(&mut self) {
         for &i in &self.marked {
-            self.nodes[i as usize].first &= !MARK_BIT;
+            self.first[i as usize] &= !MARK_BIT;
         }
         self.marked.clear();
     }
 
-    /// Fresh trees: roots are the nodes with a residual terminal capacity, all active.
+    /// Fresh trees: roots are the nodes with a residual terminal capacity, all active, in
+    /// node order.
     fn init_fresh(&mut self) {
-        self.queue_first = NONE;
-        self.queue_last = NONE;
         self.orphans.clear();
         self.clear_marks();
         self.time = 0;
-        for i in 0..self.num_nodes() as u32 {
-            let node = &mut self.nodes[i as usize];
-            node.next = NONE;
-            node.ts = 0;
+        let mut first = NONE;
+        let mut last = NONE;
+        for (i, node) in self.nodes.iter_mut().enumerate() {
             let tr = node.tr_cap;
-            if tr.is_positive() {
-                node.set_sink(false);
-                node.parent = TERMINAL;
-                node.dist = 1;
-                self.set_active(i);
+            let parent = if tr.is_positive() {
+                parent_of(LINK_TERMINAL, 0)
             } else if tr < C::ZERO {
-                node.set_sink(true);
-                node.parent = TERMINAL;
-                node.dist = 1;
-                self.set_active(i);
+                parent_of(LINK_TERMINAL, SINK)
             } else {
-                node.parent = NONE;
+                FREE
+            };
+            *node = Node {
+                tr_cap: tr,
+                parent,
+                next: NONE,
+                ts: 0,
+                dist: 1,
+            };
+            if parent != FREE {
+                // Each root is linked in when the next one is found; the last one points
+                // to itself.
+                if last == NONE {
+                    first = i as u32;
+                }
+                last = i as u32;
             }
+        }
+        self.queue_first = first;
+        self.queue_last = last;
+        if first != NONE {
+            let mut prev = first as usize;
+            for i in first as usize + 1..=last as usize {
+                if self.nodes[i].parent != FREE {
+                    self.nodes[prev].next = i as u32;
+                    prev = i;
+                }
+            }
+            self.nodes[prev].next = prev as u32;
         }
     }
 
@@ -142,45 +250,46 @@ impl<C: Capacity> MaxFlow<C> {
         let marked = std::mem::take(&mut self.marked);
         for &i in &marked {
             let iu = i as usize;
-            self.nodes[iu].first &= !MARK_BIT;
+            self.first[iu] &= !MARK_BIT;
             self.set_active(i);
             let tr = self.nodes[iu].tr_cap;
             let parent = self.nodes[iu].parent;
-            if !tr.is_positive() && !(tr < C::ZERO) {
-                if parent != NONE {
-                    self.set_orphan_rear(i);
+            if !tr.is_positive() && !tr.is_negative() {
+                if parent != FREE {
+                    self.set_orphan_rear(iu);
                 }
                 continue;
             }
-            let to_sink = tr < C::ZERO;
-            if parent == NONE || self.nodes[iu].is_sink() != to_sink {
-                self.nodes[iu].set_sink(to_sink);
-                let (start, end) = self.range(i);
+            let side = if tr < C::ZERO { SINK } else { 0 };
+            if !in_tree(parent, side) {
+                // `i` joins (or switches to) the tree `side`: its children in the other
+                // tree lose their parent, and neighbours of the other tree that have a
+                // residual arc towards `i` may now reach it.
+                let (start, end) = self.arc_range(iu);
                 for k in start..end {
-                    let a = self.adj[k] as usize;
-                    let j = self.arcs[a].head as usize;
-                    let nj = self.nodes[j];
-                    if nj.first & MARK_BIT != 0 {
+                    let a = self.adj_at(k);
+                    let j = self.head(a);
+                    if self.first[j] & MARK_BIT != 0 {
                         continue;
                     }
-                    if nj.parent == (a ^ 1) as u32 {
-                        self.set_orphan_rear(j as u32);
+                    let pj = self.nodes[j].parent;
+                    if pj != FREE && pj >> 1 == (a ^ 1) as u32 {
+                        self.set_orphan_rear(j);
                     }
-                    // A neighbour in the other tree with a residual arc towards `i` may
-                    // now reach it.
-                    let residual = if to_sink {
-                        self.arcs[a ^ 1].r_cap
+                    let residual = if side == SINK {
+                        self.r_cap(a ^ 1)
                     } else {
-                        self.arcs[a].r_cap
+                        self.r_cap(a)
                     };
-                    if nj.parent != NONE && nj.is_sink() != to_sink && residual.is_positive() {
+                    if in_tree(pj, side ^ 1) && residual.is_positive() {
                         self.set_active(j as u32);
                     }
                 }
             }
+            let time = self.time;
             let node = &mut self.nodes[iu];
-            node.parent = TERMINAL;
-            node.ts = self.time;
+            node.parent = parent_of(LINK_TERMINAL, side);
+            node.ts = time;
             node.dist = 1;
         }
         self.marked = marked;
@@ -208,8 +317,9 @@ impl<C: Capacity> MaxFlow<C> {
             let mut i = NONE;
             if current != NONE {
                 // Keep growing from the node that found the last path.
-                self.nodes[current as usize].next = NONE;
-                if self.nodes[current as usize].parent != NONE {
+                let node = self.node_mut(current as usize);
+                node.next = NONE;
+                if node.parent != FREE {
                     i = current;
                 }
             }
@@ -219,17 +329,17 @@ impl<C: Capacity> MaxFlow<C> {
                     break;
                 }
             }
-            let middle = if self.nodes[i as usize].is_sink() {
-                self.grow_sink(i)
+            let middle = if self.node(i as usize).parent & SINK != 0 {
+                self.grow::<SINK>(i as usize)
             } else {
-                self.grow_source(i)
+                self.grow::<0>(i as usize)
             };
             self.tick();
             if middle != NONE {
                 // `i` stays active without being queued.
-                self.nodes[i as usize].next = i;
+                self.node_mut(i as usize).next = i;
                 current = i;
-                self.augment(middle);
+                self.augment(middle as usize);
                 self.adopt();
             } else {
                 current = NONE;
@@ -237,60 +347,36 @@ impl<C: Capacity> MaxFlow<C> {
         }
     }
 
-    /// Scans the arcs out of source-tree node `i`: free heads join the tree; returns the
-    /// first arc into the sink tree, or [`NONE`].
+    /// Scans the arcs of `i`, a node of the tree `SIDE`, that have residual capacity in
+    /// that tree's direction (out of `i` for the source tree, into `i` for the sink tree):
+    /// free neighbours join the tree; returns the first arc found from the source tree to
+    /// the sink tree, or [`NONE`].
     #[inline(always)]
-    fn grow_source(&mut self, i: u32) -> u32 {
-        let (start, end) = self.range(i);
-        let Node { ts, dist, .. } = self.nodes[i as usize];
+    fn grow<const SIDE: u32>(&mut self, i: usize) -> u32 {
+        let (start, end) = self.arc_range(i);
+        let Node { ts, dist, .. } = *self.node(i);
         for k in start..end {
-            let a = self.adj[k];
-            let arc = self.arcs[a as usize];
-            if !arc.r_cap.is_positive() {
+            let a = self.adj_at(k);
+            let residual = if SIDE == SINK {
+                self.r_cap(a ^ 1)
+            } else {
+                self.r_cap(a)
+            };
+            if !residual.is_positive() {
                 continue;
             }
-            let j = arc.head;
-            let nj = &mut self.nodes[j as usize];
-            if nj.parent == NONE {
-                nj.set_sink(false);
-                nj.parent = a ^ 1;
+            let j = self.head(a);
+            let nj = self.node_mut(j);
+            if nj.parent == FREE {
+                nj.parent = parent_of(a as u32 ^ 1, SIDE);
                 nj.ts = ts;
                 nj.dist = dist + 1;
-                self.set_active(j);
-            } else if nj.is_sink() {
-                return a;
+                self.set_active(j as u32);
+            } else if nj.parent & 1 != SIDE {
+                return if SIDE == SINK { a as u32 ^ 1 } else { a as u32 };
             } else if nj.ts <= ts && nj.dist > dist {
-                // A shorter path to the root than `j` has: adopt it (BK's heuristic).
-                nj.parent = a ^ 1;
-                nj.ts = ts;
-                nj.dist = dist + 1;
-            }
-        }
-        NONE
-    }
-
-    /// Scans the arcs into sink-tree node `i`; returns the first arc from the source tree.
-    #[inline(always)]
-    fn grow_sink(&mut self, i: u32) -> u32 {
-        let (start, end) = self.range(i);
-        let Node { ts, dist, .. } = self.nodes[i as usize];
-        for k in start..end {
-            let a = self.adj[k];
-            if !self.arcs[(a ^ 1) as usize].r_cap.is_positive() {
-                continue;
-            }
-            let j = self.arcs[a as usize].head;
-            let nj = &mut self.nodes[j as usize];
-            if nj.parent == NONE {
-                nj.set_sink(true);
-                nj.parent = a ^ 1;
-                nj.ts = ts;
-                nj.dist = dist + 1;
-                self.set_active(j);
-            } else if !nj.is_sink() {
-                return a ^ 1;
-            } else if nj.ts <= ts && nj.dist > dist {
-                nj.parent = a ^ 1;
+                // A shorter path to the root than `j` has: take it (BK's heuristic).
+                nj.parent = parent_of(a as u32 ^ 1, SIDE);
                 nj.ts = ts;
                 nj.dist = dist + 1;
             }
@@ -300,69 +386,65 @@ impl<C: Capacity> MaxFlow<C> {
 
     /// Pushes the bottleneck along `s → … → tail(middle) → head(middle) → … → t`; nodes
     /// whose tree arc (or terminal link) saturates become orphans.
-    fn augment(&mut self, middle: u32) {
-        let m = middle as usize;
-        let mut bottleneck = self.arcs[m].r_cap;
+    fn augment(&mut self, middle: usize) {
+        let mut bottleneck = self.r_cap(middle);
         // Source side: the flow runs parent → child, along the sister of the parent arc.
-        let mut i = self.arcs[m ^ 1].head as usize;
+        let mut i = self.head(middle ^ 1);
         loop {
-            let p = self.nodes[i].parent;
-            if p == TERMINAL {
+            let link = (self.node(i).parent >> 1) as usize;
+            if link == LINK_TERMINAL as usize {
                 break;
             }
-            bottleneck = bottleneck.min_cap(self.arcs[p as usize ^ 1].r_cap);
-            i = self.arcs[p as usize].head as usize;
+            bottleneck = bottleneck.min_cap(self.r_cap(link ^ 1));
+            i = self.head(link);
         }
-        bottleneck = bottleneck.min_cap(self.nodes[i].tr_cap);
+        bottleneck = bottleneck.min_cap(self.node(i).tr_cap);
         // Sink side: the flow runs child → parent, along the parent arc.
-        let mut i = self.arcs[m].head as usize;
+        let mut i = self.head(middle);
         loop {
-            let p = self.nodes[i].parent;
-            if p == TERMINAL {
+            let link = (self.node(i).parent >> 1) as usize;
+            if link == LINK_TERMINAL as usize {
                 break;
             }
-            bottleneck = bottleneck.min_cap(self.arcs[p as usize].r_cap);
-            i = self.arcs[p as usize].head as usize;
+            bottleneck = bottleneck.min_cap(self.r_cap(link));
+            i = self.head(link);
         }
-        bottleneck = bottleneck.min_cap(-self.nodes[i].tr_cap);
+        bottleneck = bottleneck.min_cap(-self.node(i).tr_cap);
 
-        self.arcs[m ^ 1].r_cap += bottleneck;
-        self.arcs[m].r_cap -= bottleneck;
-        let mut i = self.arcs[m ^ 1].head as usize;
+        self.push(middle, bottleneck);
+        let mut i = self.head(middle ^ 1);
         loop {
-            let p = self.nodes[i].parent;
-            if p == TERMINAL {
+            let link = (self.node(i).parent >> 1) as usize;
+            if link == LINK_TERMINAL as usize {
                 break;
             }
-            let p = p as usize;
-            self.arcs[p].r_cap += bottleneck;
-            self.arcs[p ^ 1].r_cap -= bottleneck;
-            if !self.arcs[p ^ 1].r_cap.is_positive() {
-                self.set_orphan_front(i as u32);
+            self.push(link ^ 1, bottleneck);
+            if !self.r_cap(link ^ 1).is_positive() {
+                self.set_orphan_front(i);
             }
-            i = self.arcs[p].head as usize;
+            i = self.head(link);
         }
-        self.nodes[i].tr_cap -= bottleneck;
-        if !self.nodes[i].tr_cap.is_positive() {
-            self.set_orphan_front(i as u32);
+        let root = self.node_mut(i);
+        root.tr_cap -= bottleneck;
+        if !root.tr_cap.is_positive() {
+            self.set_orphan_front(i);
         }
-        let mut i = self.arcs[m].head as usize;
+        let mut i = self.head(middle);
         loop {
-            let p = self.nodes[i].parent;
-            if p == TERMINAL {
+            let link = (self.node(i).parent >> 1) as usize;
+            if link == LINK_TERMINAL as usize {
                 break;
             }
-            let p = p as usize;
-            self.arcs[p ^ 1].r_cap += bottleneck;
-            self.arcs[p].r_cap -= bottleneck;
-            if !self.arcs[p].r_cap.is_positive() {
-                self.set_orphan_front(i as u32);
+            self.push(link, bottleneck);
+            if !self.r_cap(link).is_positive() {
+                self.set_orphan_front(i);
             }
-            i = self.arcs[p].head as usize;
+            i = self.head(link);
         }
-        self.nodes[i].tr_cap += bottleneck;
-        if !(self.nodes[i].tr_cap < C::ZERO) {
-            self.set_orphan_front(i as u32);
+        let root = self.node_mut(i);
+        root.tr_cap += bottleneck;
+        if !root.tr_cap.is_negative() {
+            self.set_orphan_front(i);
         }
         self.flow += bottleneck;
     }
@@ -372,10 +454,10 @@ impl<C: Capacity> MaxFlow<C> {
     /// its children become orphans.
     fn adopt(&mut self) {
         while let Some(i) = self.orphans.pop_front() {
-            if self.nodes[i as usize].is_sink() {
-                self.process_orphan::<true>(i);
+            if self.node(i as usize).parent & SINK != 0 {
+                self.process_orphan::<SINK>(i as usize);
             } else {
-                self.process_orphan::<false>(i);
+                self.process_orphan::<0>(i as usize);
             }
         }
     }
@@ -387,45 +469,48 @@ impl<C: Capacity> MaxFlow<C> {
         let time = self.time;
         let mut d = 0u32;
         loop {
-            let nj = &mut self.nodes[j];
+            let nj = self.node_mut(j);
             if nj.ts == time {
                 return d + nj.dist;
             }
-            let a = nj.parent;
+            let link = nj.parent >> 1;
             d += 1;
-            if a == TERMINAL {
+            if link == LINK_TERMINAL {
                 nj.ts = time;
                 nj.dist = 1;
                 return d;
             }
-            if a == ORPHAN {
+            if link == LINK_ORPHAN {
                 return INFINITE_D;
             }
-            j = self.arcs[a as usize].head as usize;
+            j = self.head(link as usize);
         }
     }
 
-    /// One orphan of the sink tree (`SINK`) or of the source tree.
-    fn process_orphan<const SINK: bool>(&mut self, i: u32) {
-        let (start, end) = self.range(i);
+    /// The residual capacity that lets `j` (across arc `a0 = i → j`) be the parent of `i`
+    /// in the tree `SIDE`: `i → j` in the sink tree, `j → i` in the source tree.
+    #[inline(always)]
+    fn toward_terminal<const SIDE: u32>(&self, a0: usize) -> C {
+        if SIDE == SINK {
+            self.r_cap(a0)
+        } else {
+            self.r_cap(a0 ^ 1)
+        }
+    }
+
+    /// One orphan `i` of the tree `SIDE`.
+    fn process_orphan<const SIDE: u32>(&mut self, i: usize) {
+        let (start, end) = self.arc_range(i);
         let time = self.time;
         let mut d_min = INFINITE_D;
         let mut a0_min = NONE;
         for k in start..end {
-            let a0 = self.adj[k] as usize;
-            // A parent must keep a residual path towards the orphan's terminal: `i → j` in
-            // the sink tree, `j → i` in the source tree.
-            let residual = if SINK {
-                self.arcs[a0].r_cap
-            } else {
-                self.arcs[a0 ^ 1].r_cap
-            };
-            if !residual.is_positive() {
+            let a0 = self.adj_at(k);
+            if !self.toward_terminal::<SIDE>(a0).is_positive() {
                 continue;
             }
-            let j = self.arcs[a0].head as usize;
-            let nj = &self.nodes[j];
-            if nj.is_sink() != SINK || nj.parent == NONE {
+            let j = self.head(a0);
+            if !in_tree(self.node(j).parent, SIDE) {
                 continue;
             }
             let mut d = self.origin_distance(j);
@@ -438,43 +523,38 @@ impl<C: Capacity> MaxFlow<C> {
             }
             // Record the distances along the checked path for later walks in this round.
             let mut j = j;
-            while self.nodes[j].ts != time {
-                let nj = &mut self.nodes[j];
+            while self.node(j).ts != time {
+                let nj = self.node_mut(j);
                 nj.ts = time;
                 nj.dist = d;
                 d -= 1;
-                j = self.arcs[nj.parent as usize].head as usize;
+                let link = nj.parent >> 1;
+                j = self.head(link as usize);
             }
         }
-        let iu = i as usize;
         if a0_min != NONE {
-            let ni = &mut self.nodes[iu];
-            ni.parent = a0_min;
+            let ni = self.node_mut(i);
+            ni.parent = parent_of(a0_min, SIDE);
             ni.ts = time;
             ni.dist = d_min + 1;
             return;
         }
         // No parent: `i` becomes free; its children are orphaned and the neighbours that
         // could grow into it are activated.
-        self.nodes[iu].parent = NONE;
+        self.node_mut(i).parent = FREE;
         for k in start..end {
-            let a0 = self.adj[k] as usize;
-            let j = self.arcs[a0].head as usize;
-            let nj = self.nodes[j];
-            if nj.is_sink() != SINK || nj.parent == NONE {
+            let a0 = self.adj_at(k);
+            let j = self.head(a0);
+            let pj = self.node(j).parent;
+            if !in_tree(pj, SIDE) {
                 continue;
             }
-            let residual = if SINK {
-                self.arcs[a0].r_cap
-            } else {
-                self.arcs[a0 ^ 1].r_cap
-            };
-            if residual.is_positive() {
+            if self.toward_terminal::<SIDE>(a0).is_positive() {
                 self.set_active(j as u32);
             }
-            let pa = nj.parent;
-            if pa != TERMINAL && pa != ORPHAN && self.arcs[pa as usize].head as usize == iu {
-                self.set_orphan_rear(j as u32);
+            let link = pj >> 1;
+            if link != LINK_TERMINAL && link != LINK_ORPHAN && self.head(link as usize) == i {
+                self.set_orphan_rear(j);
             }
         }
     }

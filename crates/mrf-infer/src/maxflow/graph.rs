@@ -6,36 +6,46 @@ use std::fmt;
 use super::{ArcId, Capacity, NodeId, Segment};
 use crate::error::{InferError, Result};
 
-/// `parent` of a node in no tree (a free node); also "no arc" and "not queued".
+/// "No node / no arc": the end of the active FIFO, an inactive node's queue link, a
+/// missing arc.
 pub(super) const NONE: u32 = u32::MAX;
-/// `parent` of a tree root: the node is joined to its terminal directly.
-pub(super) const TERMINAL: u32 = u32::MAX - 1;
-/// `parent` of an orphan waiting for adoption.
-pub(super) const ORPHAN: u32 = u32::MAX - 2;
 
-/// Bit of [`Node::first`]: the node belongs to the sink tree (meaningful while it has a parent).
-pub(super) const SINK_BIT: u32 = 1 << 31;
-/// Bit of [`Node::first`]: the node is in the list of marked nodes.
-pub(super) const MARK_BIT: u32 = 1 << 30;
-/// The adjacency offset stored in the low bits of [`Node::first`].
+/// [`Node::parent`] of a free node (in no search tree).
+pub(super) const FREE: u32 = u32::MAX;
+/// Link (see [`Node::parent`]) of a tree root: the node hangs on its terminal directly.
+pub(super) const LINK_TERMINAL: u32 = (u32::MAX >> 1) - 1;
+/// Link of an orphan waiting for adoption.
+pub(super) const LINK_ORPHAN: u32 = (u32::MAX >> 1) - 2;
+/// Bit 0 of [`Node::parent`]: the node is in the sink tree.
+pub(super) const SINK: u32 = 1;
+
+/// Bit of a [`MaxFlow::first`] entry: the node is in the list of marked nodes.
+pub(super) const MARK_BIT: u32 = 1 << 31;
+/// The CSR offset (or, while the adjacency is stale, the degree) in a `first` entry.
 pub(super) const FIRST_MASK: u32 = MARK_BIT - 1;
 
-/// Most arcs (twice the edges) a graph may hold: the CSR offsets share a `u32` with two flags.
-const MAX_ARCS: usize = FIRST_MASK as usize - 1;
-/// Most nodes: ids stay clear of the three sentinels above, and of the CSR sentinel node.
-const MAX_NODES: usize = ORPHAN as usize - 1;
+/// Most arcs (twice the edges) a graph may hold: arc ids stay below the two special links.
+const MAX_ARCS: usize = LINK_ORPHAN as usize - 1;
+/// Most nodes: ids stay clear of [`NONE`].
+const MAX_NODES: usize = NONE as usize - 1;
 
-/// Per-node solver state. 24 bytes with `i32` capacities.
+/// `parent` value for `link` (an arc id, [`LINK_TERMINAL`] or [`LINK_ORPHAN`]) in the tree
+/// `side` ([`SINK`] or 0).
+#[inline(always)]
+pub(super) const fn parent_of(link: u32, side: u32) -> u32 {
+    link << 1 | side
+}
+
+/// Per-node solver state: 20 bytes with `i32` capacities.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Node<C> {
     /// Residual terminal capacity: `> 0` residual from the source, `< 0` residual to the
     /// sink (BK keeps only the difference and books the common part as flow).
     pub(super) tr_cap: C,
-    /// Start of the node's arcs in the CSR array (the range ends at the next node's start),
-    /// plus [`SINK_BIT`] and [`MARK_BIT`].
-    pub(super) first: u32,
-    /// Arc to the parent in the search tree (from this node to it), or [`NONE`] /
-    /// [`TERMINAL`] / [`ORPHAN`].
+    /// Search-tree state: [`FREE`], or `link << 1 | side` with `side` = [`SINK`] for the
+    /// sink tree and `link` the arc to the parent (from this node to it), [`LINK_TERMINAL`]
+    /// or [`LINK_ORPHAN`]. Keeping the side in bit 0 makes "in the source tree" a single
+    /// test (`parent & 1 == 0`, which [`FREE`] fails).
     pub(super) parent: u32,
     /// Next node in the active FIFO; a node's own id marks the last one, [`NONE`] an
     /// inactive node.
@@ -49,27 +59,19 @@ pub(super) struct Node<C> {
 impl<C: Capacity> Node<C> {
     const FRESH: Self = Node {
         tr_cap: C::ZERO,
-        first: 0,
-        parent: NONE,
+        parent: FREE,
         next: NONE,
         ts: 0,
         dist: 0,
     };
-
-    #[inline(always)]
-    pub(super) fn is_sink(&self) -> bool {
-        self.first & SINK_BIT != 0
-    }
-
-    #[inline(always)]
-    pub(super) fn set_sink(&mut self, sink: bool) {
-        self.first = (self.first & !SINK_BIT) | if sink { SINK_BIT } else { 0 };
-    }
 }
 
-/// One directed arc: its head and its residual capacity. 8 bytes with `i32` capacities; the
-/// tail is the head of the sister arc `a ^ 1`.
+/// One directed arc: its head and its residual capacity; the tail is the head of the sister
+/// arc `a ^ 1`. Packed to 4-byte alignment: 8 bytes with `i32` capacities, 12 (not 16) with
+/// `f64` and `i64`, which shrinks the arc array by a quarter for a misaligned load that
+/// x86-64 and AArch64 perform at full speed. Fields are only read and written by value.
 #[derive(Clone, Copy, Debug)]
+#[repr(C, packed(4))]
 pub(super) struct Arc<C> {
     pub(super) head: u32,
     pub(super) r_cap: C,
@@ -126,8 +128,11 @@ pub(super) struct Arc<C> {
 /// ```
 #[derive(Clone)]
 pub struct MaxFlow<C: Capacity> {
-    /// `num_nodes + 1` entries: the last one only closes the last CSR range.
     pub(super) nodes: Vec<Node<C>>,
+    /// `num_nodes + 1` entries. While `adj_valid`: the start of each node's arcs in `adj`
+    /// (the last entry closes the last range); otherwise each node's degree. Bit 31 is
+    /// [`MARK_BIT`].
+    pub(super) first: Vec<u32>,
     /// Arcs in pairs: `2e` is edge `e`'s forward arc, `2e + 1` its reverse.
     pub(super) arcs: Vec<Arc<C>>,
     /// Arc ids grouped by tail (CSR), valid while `adj_valid`.
@@ -172,12 +177,15 @@ impl<C: Capacity> MaxFlow<C> {
     /// An empty graph with room for `nodes` nodes and `edges` calls of
     /// [`add_edge`](Self::add_edge) before reallocating.
     pub fn with_capacity(nodes: usize, edges: usize) -> Self {
-        let mut node_vec = Vec::with_capacity(nodes + 1);
-        node_vec.push(Node::FRESH);
+        let mut first = Vec::with_capacity(nodes + 1);
+        first.push(0);
         MaxFlow {
-            nodes: node_vec,
+            nodes: Vec::with_capacity(nodes),
+            first,
             arcs: Vec::with_capacity(2 * edges),
-            adj: Vec::with_capacity(2 * edges),
+            // Allocated in full now (and written, so its pages exist) rather than in the
+            // first solve, which only fills it.
+            adj: vec![0; 2 * edges],
             caps: Vec::with_capacity(2 * edges),
             tweights: Vec::with_capacity(nodes),
             flow: C::ZERO,
@@ -192,21 +200,22 @@ impl<C: Capacity> MaxFlow<C> {
     }
 
     /// Memory per arc (half an edge) in bytes, from the sizes of the stored records: the arc
-    /// (head, residual), its CSR entry and its original capacity. 16 for `i32`.
+    /// (head, residual), its CSR entry and its original capacity. 16 for `i32`, 28 for `f64`.
     pub const fn bytes_per_arc() -> usize {
         size_of::<Arc<C>>() + size_of::<u32>() + size_of::<C>()
     }
 
     /// Memory per node in bytes, from the sizes of the stored records: the solver state
-    /// (residual terminal capacity, CSR offset and flags, parent, queue link, timestamp,
-    /// distance) and the caller's terminal capacities. 32 for `i32`.
+    /// (residual terminal capacity, parent and tree side, queue link, timestamp, distance),
+    /// the CSR offset and the caller's terminal capacities. 32 for `i32`, 44 for `f64`.
     pub const fn bytes_per_node() -> usize {
-        size_of::<Node<C>>() + size_of::<[C; 2]>()
+        size_of::<Node<C>>() + size_of::<u32>() + size_of::<[C; 2]>()
     }
 
     /// Heap bytes currently reserved by the graph (capacities of all its buffers).
     pub fn heap_bytes(&self) -> usize {
         self.nodes.capacity() * size_of::<Node<C>>()
+            + self.first.capacity() * size_of::<u32>()
             + self.arcs.capacity() * size_of::<Arc<C>>()
             + self.adj.capacity() * size_of::<u32>()
             + self.caps.capacity() * size_of::<C>()
@@ -218,26 +227,29 @@ impl<C: Capacity> MaxFlow<C> {
     /// Adds `n` nodes with no terminal capacity and returns the id of the first.
     ///
     /// # Panics
-    /// If the graph would exceed `u32::MAX − 3` nodes.
+    /// If the graph would exceed `u32::MAX − 1` nodes.
     pub fn add_nodes(&mut self, n: usize) -> NodeId {
-        let first = self.num_nodes();
+        let start = self.num_nodes();
         assert!(
-            first + n <= MAX_NODES,
+            start + n <= MAX_NODES,
             "MaxFlow: more than {MAX_NODES} nodes"
         );
-        // The CSR sentinel moves to the end; new nodes are free and belong to no range yet.
-        self.nodes.resize(first + n + 1, Node::FRESH);
-        self.tweights.resize(first + n, [C::ZERO; 2]);
         if n > 0 {
-            self.adj_valid = false;
+            self.unbuild_adjacency();
+            // New nodes are free and have no arcs yet.
+            self.nodes.resize(start + n, Node::FRESH);
+            // The old closing entry becomes the first new node's degree.
+            self.first[start] = 0;
+            self.first.resize(start + n + 1, 0);
+            self.tweights.resize(start + n, [C::ZERO; 2]);
         }
-        first as NodeId
+        start as NodeId
     }
 
     /// Number of nodes (terminals excluded).
     #[inline]
     pub fn num_nodes(&self) -> usize {
-        self.nodes.len() - 1
+        self.nodes.len()
     }
 
     /// Number of [`add_edge`](Self::add_edge) calls (each adds two arcs).
@@ -303,7 +315,7 @@ impl<C: Capacity> MaxFlow<C> {
     /// marked for [`maxflow_reuse`](Self::maxflow_reuse).
     ///
     /// # Panics
-    /// If `i` or `j` is out of range, or the graph would exceed `2²⁹ − 1` edges.
+    /// If `i` or `j` is out of range, or the graph would exceed `2³⁰ − 2` edges.
     pub fn add_edge(&mut self, i: NodeId, j: NodeId, cap: C, rev_cap: C) -> ArcId {
         let n = self.num_nodes();
         assert!(
@@ -313,7 +325,7 @@ impl<C: Capacity> MaxFlow<C> {
         );
         debug_assert!(i != j, "MaxFlow::add_edge: self loop at node {i}");
         debug_assert!(
-            !(cap < C::ZERO) && !(rev_cap < C::ZERO),
+            !cap.is_negative() && !rev_cap.is_negative(),
             "MaxFlow::add_edge: negative capacity ({cap:?}, {rev_cap:?})"
         );
         assert!(
@@ -321,6 +333,7 @@ impl<C: Capacity> MaxFlow<C> {
             "MaxFlow: more than {} edges",
             MAX_ARCS / 2
         );
+        self.unbuild_adjacency();
         let a = self.arcs.len() as ArcId;
         self.arcs.push(Arc {
             head: j,
@@ -332,7 +345,8 @@ impl<C: Capacity> MaxFlow<C> {
         });
         self.caps.push(cap);
         self.caps.push(rev_cap);
-        self.adj_valid = false;
+        self.first[i as usize] += 1;
+        self.first[j as usize] += 1;
         if self.trees_valid {
             self.mark_node(i);
             self.mark_node(j);
@@ -398,7 +412,7 @@ impl<C: Capacity> MaxFlow<C> {
     /// If `arc` is out of range.
     pub fn set_edge_capacity(&mut self, arc: ArcId, cap: C, rev_cap: C) {
         debug_assert!(
-            !(cap < C::ZERO) && !(rev_cap < C::ZERO),
+            !cap.is_negative() && !rev_cap.is_negative(),
             "MaxFlow::set_edge_capacity: negative capacity ({cap:?}, {rev_cap:?})"
         );
         let a = arc as usize;
@@ -451,9 +465,9 @@ impl<C: Capacity> MaxFlow<C> {
             (node as usize) < self.num_nodes(),
             "MaxFlow::mark_node: node {node} out of range"
         );
-        let n = &mut self.nodes[node as usize];
-        if n.first & MARK_BIT == 0 {
-            n.first |= MARK_BIT;
+        let f = &mut self.first[node as usize];
+        if *f & MARK_BIT == 0 {
+            *f |= MARK_BIT;
             self.marked.push(node);
         }
     }
@@ -461,9 +475,9 @@ impl<C: Capacity> MaxFlow<C> {
     /// Removes all nodes and arcs and zeroes the flow; the buffers keep their allocations.
     pub fn reset(&mut self) {
         self.nodes.clear();
-        self.nodes.push(Node::FRESH);
+        self.first.clear();
+        self.first.push(0);
         self.arcs.clear();
-        self.adj.clear();
         self.caps.clear();
         self.tweights.clear();
         self.flow = C::ZERO;
@@ -497,8 +511,8 @@ impl<C: Capacity> MaxFlow<C> {
             (node as usize) < self.num_nodes(),
             "MaxFlow::segment: node {node} out of range"
         );
-        let n = &self.nodes[node as usize];
-        if n.parent != NONE && n.is_sink() {
+        let p = self.nodes[node as usize].parent;
+        if p != FREE && p & SINK != 0 {
             Segment::Sink
         } else {
             Segment::Source
@@ -589,48 +603,49 @@ impl<C: Capacity> MaxFlow<C> {
         self.nodes[node as usize].tr_cap
     }
 
-    /// Groups the arc ids by tail (a counting sort) into `adj`, the ranges starting at each
-    /// node's `first`. Arc ids and parents are untouched, so search trees survive a rebuild.
+    /// Turns the CSR offsets back into degrees before the graph grows.
+    #[inline]
+    fn unbuild_adjacency(&mut self) {
+        if !self.adj_valid {
+            return;
+        }
+        let n = self.num_nodes();
+        for i in 0..n {
+            let deg = (self.first[i + 1] & FIRST_MASK) - (self.first[i] & FIRST_MASK);
+            self.first[i] = (self.first[i] & MARK_BIT) | deg;
+        }
+        self.adj_valid = false;
+    }
+
+    /// Groups the arc ids by tail into `adj` (a counting sort: the degrees kept by
+    /// `add_edge` become end offsets, and a backward pass over the arcs places each one and
+    /// moves its tail's offset down to the start). Arc ids and parents are untouched, so
+    /// search trees survive a rebuild.
     pub(super) fn build_adjacency(&mut self) {
         if self.adj_valid {
             return;
         }
         let n = self.num_nodes();
         let m = self.arcs.len();
-        let nodes = &mut self.nodes[..];
-        for node in nodes.iter_mut() {
-            node.first &= !FIRST_MASK;
+        let first = &mut self.first[..];
+        let mut end = 0u32;
+        for f in first[..n].iter_mut() {
+            end += *f & FIRST_MASK;
+            *f = (*f & MARK_BIT) | end;
         }
-        // Out-degrees in the low bits; the sister's head is the tail.
-        for pair in self.arcs.chunks_exact(2) {
-            nodes[pair[1].head as usize].first += 1;
-            nodes[pair[0].head as usize].first += 1;
+        first[n] = m as u32;
+        if self.adj.len() < m {
+            self.adj.resize(m, 0);
         }
-        let mut start = 0u32;
-        for node in nodes.iter_mut() {
-            let deg = node.first & FIRST_MASK;
-            node.first = (node.first & !FIRST_MASK) | start;
-            start += deg;
-        }
-        // Fill, advancing each node's offset to its end, which is its successor's start.
-        self.adj.clear();
-        self.adj.resize(m, 0);
+        let adj = &mut self.adj[..m];
         for (e, pair) in self.arcs.chunks_exact(2).enumerate() {
+            // The tail of each arc is the head of its sister.
             let (tail, head) = (pair[1].head as usize, pair[0].head as usize);
-            let p = (nodes[tail].first & FIRST_MASK) as usize;
-            self.adj[p] = 2 * e as u32;
-            nodes[tail].first += 1;
-            let p = (nodes[head].first & FIRST_MASK) as usize;
-            self.adj[p] = 2 * e as u32 + 1;
-            nodes[head].first += 1;
+            first[head] -= 1;
+            adj[(first[head] & FIRST_MASK) as usize] = 2 * e as u32 + 1;
+            first[tail] -= 1;
+            adj[(first[tail] & FIRST_MASK) as usize] = 2 * e as u32;
         }
-        let mut prev_end = 0u32;
-        for node in nodes[..n].iter_mut() {
-            let end = node.first & FIRST_MASK;
-            node.first = (node.first & !FIRST_MASK) | prev_end;
-            prev_end = end;
-        }
-        nodes[n].first = m as u32;
         self.adj_valid = true;
     }
 }

@@ -69,6 +69,12 @@ pub trait Capacity:
         self > Self::ZERO
     }
 
+    /// `self < 0`.
+    #[inline(always)]
+    fn is_negative(self) -> bool {
+        self < Self::ZERO
+    }
+
     /// The smaller of two values (`self` when they compare equal or are unordered).
     #[inline(always)]
     fn min_cap(self, other: Self) -> Self {
