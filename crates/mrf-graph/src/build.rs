@@ -116,7 +116,7 @@ impl Knn {
                 s += if both { 2 } else { 1 };
             }
         }
-        Ok(Graph::from_sorted_unique(n, edges.len(), edges.into_iter()))
+        Ok(Graph::from_sorted_unique(n, &edges))
     }
 }
 
@@ -326,7 +326,7 @@ impl ValidRadiusGraphParams {
                 edges.push((i as u32, j, w));
             }
         }
-        Ok(Graph::from_sorted_unique(n, m, edges.into_iter()))
+        Ok(Graph::from_sorted_unique(n, &edges))
     }
 }
 

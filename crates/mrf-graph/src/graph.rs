@@ -110,24 +110,20 @@ impl Graph {
     /// Because edges come in lexicographic order, every row receives its neighbours in increasing
     /// order: row `i` first gets the `j < i` (from edges `(j, i)`, ordered by `j`, all of which
     /// precede the edges `(i, ·)`), then the `j > i` (from edges `(i, j)`, ordered by `j`).
-    pub(crate) fn from_sorted_unique(
-        num_nodes: usize,
-        num_edges: usize,
-        edges: impl Iterator<Item = (u32, u32, f64)> + Clone,
-    ) -> Graph {
+    pub(crate) fn from_sorted_unique(num_nodes: usize, edges: &[(u32, u32, f64)]) -> Graph {
+        let num_edges = edges.len();
         let mut offsets = vec![0usize; num_nodes + 1];
-        for (i, j, _) in edges.clone() {
+        for &(i, j, _) in edges {
             offsets[i as usize + 1] += 1;
             offsets[j as usize + 1] += 1;
         }
         for v in 0..num_nodes {
             offsets[v + 1] += offsets[v];
         }
-        assert_eq!(offsets[num_nodes], 2 * num_edges, "edge count changed");
         let mut cursor = offsets[..num_nodes].to_vec();
         let mut targets = vec![0u32; 2 * num_edges];
         let mut weights = vec![0f64; 2 * num_edges];
-        for (i, j, w) in edges {
+        for &(i, j, w) in edges {
             let (iu, ju) = (i as usize, j as usize);
             targets[cursor[iu]] = j;
             weights[cursor[iu]] = w;
