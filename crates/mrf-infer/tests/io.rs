@@ -194,6 +194,13 @@ fn dimacs_try_to_maxflow_checks_sums() {
     assert!(p.try_to_maxflow::<i32>().is_err());
     let (mut g, _) = p.try_to_maxflow::<i64>().unwrap();
     assert_eq!(g.maxflow(), 1);
+    // Finite capacities whose sum overflows f64.
+    let mut huge = p.clone();
+    huge.integral = false;
+    for a in &mut huge.arcs[..2] {
+        a.capacity = f64::MAX;
+    }
+    assert!(huge.try_to_maxflow::<f64>().is_err());
 }
 
 #[test]

@@ -181,11 +181,11 @@ impl DimacsProblem {
 
     /// [`Self::to_maxflow`] after checking that the problem is valid and that `C` represents
     /// every capacity, every per-node terminal sum and the total source capacity (a bound on
-    /// any flow value) exactly; an error says which does not fit.
+    /// any flow value) exactly, and finitely for `f64`; an error says which does not fit.
     pub fn try_to_maxflow<C: Capacity>(&self) -> Result<(MaxFlow<C>, f64)> {
         self.check()?;
         let exact = |what: &dyn Fn() -> String, x: f64| -> Result<()> {
-            if C::from_f64(x).to_f64() == x {
+            if x.is_finite() && C::from_f64(x).to_f64() == x {
                 Ok(())
             } else {
                 Err(InferError::InvalidParameter {

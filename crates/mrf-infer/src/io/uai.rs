@@ -131,10 +131,10 @@ pub fn read_uai(path: impl AsRef<Path>, options: &UaiOptions) -> Result<UaiModel
 }
 
 /// The next token, or an error at end of file saying what was expected.
-fn expect_token<'a, R: BufRead>(
-    lines: &'a mut Lines<R>,
+fn expect_token<R: BufRead>(
+    lines: &mut Lines<R>,
     expected: impl FnOnce() -> String,
-) -> Result<(usize, &'a [u8])> {
+) -> Result<(usize, &[u8])> {
     if lines.next_token()?.is_none() {
         let eof = lines.eof_line();
         return Err(lines.error_at(
@@ -237,7 +237,7 @@ pub fn parse_uai<R: BufRead>(reader: R, name: &str, options: &UaiOptions) -> Res
         if c == 0 {
             return Err(lines.error_at(ln, format!("variable {v} has cardinality 0")));
         }
-        total_labels += c;
+        total_labels = total_labels.saturating_add(c);
         if total_labels > options.max_total_labels {
             return Err(lines.error_at(
                 ln,

@@ -73,7 +73,8 @@ pub fn write_wcsp(path: impl AsRef<Path>, mrf: &PairwiseMrf, scale: f64) -> Resu
         offset += lo;
         total += ((hi - lo) * scale).round();
     }
-    if !(total + 1.0 < limit) {
+    // Also catches a NaN or infinite total.
+    if !total.is_finite() || total + 1.0 >= limit {
         return Err(InferError::InvalidParameter {
             name: "scale",
             reason: format!(
