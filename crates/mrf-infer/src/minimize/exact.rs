@@ -1372,6 +1372,15 @@ impl MoveStep for Exact {
     }
 }
 
+const _: () = {
+    const fn send_sync<T: Send + Sync>() {}
+    send_sync::<ExactParams>();
+    send_sync::<ValidExactParams>();
+    send_sync::<Enumerate>();
+    send_sync::<VariableElimination>();
+    send_sync::<Exact>();
+};
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -49,6 +49,11 @@ impl MoveStep for Icm {
     }
 }
 
+const _: () = {
+    const fn send_sync<T: Send + Sync>() {}
+    send_sync::<Icm>();
+};
+
 #[cfg(test)]
 mod tests {
     use super::*;

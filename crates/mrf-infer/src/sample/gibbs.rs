@@ -430,6 +430,14 @@ impl<'a> GibbsSampler<'a> {
     }
 }
 
+const _: () = {
+    const fn send_sync<T: Send + Sync>() {}
+    send_sync::<GibbsParams>();
+    send_sync::<ValidGibbsParams>();
+    send_sync::<GibbsSamples>();
+    send_sync::<GibbsSampler<'static>>();
+};
+
 #[cfg(test)]
 mod tests {
     use super::*;

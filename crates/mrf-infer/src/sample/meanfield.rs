@@ -282,6 +282,13 @@ pub fn mean_field(
     })
 }
 
+const _: () = {
+    const fn send_sync<T: Send + Sync>() {}
+    send_sync::<MeanFieldParams>();
+    send_sync::<ValidMeanFieldParams>();
+    send_sync::<MeanField>();
+};
+
 #[cfg(test)]
 mod tests {
     use super::*;

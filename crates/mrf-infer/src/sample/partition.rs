@@ -23,15 +23,17 @@ use crate::minimize::{
 };
 use crate::model::{Label, PairwiseMrf};
 
-/// Checks a temperature: finite and `> 0` (`τ = 0` is minimisation; use the minimisers).
+/// Checks a temperature: finite and `> 0` (`τ = 0` is minimisation; use the minimisers), and
+/// not so small that `1/τ` overflows (every routine scales energies by `1/τ`).
 pub(crate) fn check_temperature(tau: f64) -> Result<f64> {
-    if tau.is_finite() && tau > 0.0 {
+    if tau.is_finite() && tau > 0.0 && (1.0 / tau).is_finite() {
         Ok(tau)
     } else {
         Err(InferError::InvalidParameter {
             name: "tau",
             reason: format!(
-                "the temperature must be finite and > 0 (got {tau}); for τ = 0 use a minimiser"
+                "the temperature must be finite, > 0 and have a finite reciprocal (got {tau}); \
+                 for τ = 0 use a minimiser"
             ),
         })
     }
@@ -361,12 +363,17 @@ pub fn log_partition(mrf: &PairwiseMrf, tau: f64, params: &ValidExactParams) -> 
     Ok(exact_partition(mrf, tau, params, false)?.0)
 }
 
-/// The exact marginals `P(x_p = a)` at temperature `tau`. Errors as for [`log_partition`].
+/// The exact marginals `P(x_p = a)` at temperature `tau`. Errors as for [`log_partition`];
+/// memory as for [`log_partition_and_marginals`].
 pub fn marginals(mrf: &PairwiseMrf, tau: f64, params: &ValidExactParams) -> Result<Marginals> {
     log_partition_and_marginals(mrf, tau, params).map(|(_, m)| m)
 }
 
 /// [`log_partition`] and [`marginals`] from one pass.
+///
+/// Marginals by variable elimination keep every bucket table of a component for the
+/// calibration pass: `Σ_v |C_v|` entries of 8 bytes (each at most
+/// [`ExactParams::max_table`](crate::ExactParams)), where `ln Z` alone keeps one at a time.
 pub fn log_partition_and_marginals(
     mrf: &PairwiseMrf,
     tau: f64,
@@ -379,6 +386,11 @@ pub fn log_partition_and_marginals(
     })?;
     Ok((log_z, m))
 }
+
+const _: () = {
+    const fn send_sync<T: Send + Sync>() {}
+    send_sync::<Marginals>();
+};
 
 #[cfg(test)]
 mod tests {
@@ -397,7 +409,7 @@ mod tests {
         )
         .unwrap();
         let p = ExactParams::default().check().unwrap();
-        for tau in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        for tau in [0.0, -1.0, f64::NAN, f64::INFINITY, 1e-310] {
             assert!(matches!(
                 log_partition(&mrf, tau, &p),
                 Err(InferError::InvalidParameter { name: "tau", .. })
