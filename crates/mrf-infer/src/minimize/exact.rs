@@ -14,7 +14,8 @@
 //!   in [`crate::log_partition`]); ⊗ is `+` in both, on energies scaled by `1/τ` for the latter.
 //!
 //! Each implements [`MoveStep`]: one sweep yields an optimal labelling, so the driver's
-//! second sweep finds nothing to improve and stops.
+//! second sweep finds nothing to improve and stops (it does repeat the work; `solve` on each
+//! solver returns the optimum directly).
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
