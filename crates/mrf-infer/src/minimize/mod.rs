@@ -89,19 +89,13 @@ impl Default for MinimizeParams {
 }
 
 /// Checked [`MinimizeParams`].
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct ValidMinimizeParams(MinimizeParams);
 
 impl ValidMinimizeParams {
     /// The checked parameters.
     pub fn get(&self) -> &MinimizeParams {
         &self.0
-    }
-}
-
-impl Default for ValidMinimizeParams {
-    fn default() -> Self {
-        ValidMinimizeParams(MinimizeParams::default())
     }
 }
 
