@@ -1,7 +1,8 @@
 //! The Boykov–Kolmogorov solve: growth, augmentation, adoption; fresh and reused trees.
 
 use super::graph::{
-    Arc, FIRST_MASK, FREE, LINK_ORPHAN, LINK_TERMINAL, MARK_BIT, NONE, Node, SINK, parent_of,
+    Arc, END_OF_LIST, FIRST_MASK, FREE, LINK_ORPHAN, LINK_TERMINAL, MARK_BIT, NONE, Node, SINK,
+    parent_of,
 };
 use super::{Capacity, MaxFlow};
 
@@ -18,11 +19,10 @@ impl<C: Capacity> MaxFlow<C> {
     // Unchecked access for the hot loops. Every index used with these comes from the
     // graph's own invariants, never from the caller: node ids stored as arc heads, queue
     // links and orphans are `< num_nodes` (`add_edge` checks its ends in all builds);
-    // arc ids stored in `adj` and in parent links are `< arcs.len()`, which is even, so
-    // `a ^ 1` is in range too; and `first` holds offsets `≤ adj.len()` and has
-    // `num_nodes + 1` entries while the adjacency is valid, which every solve ensures
-    // first. Debug builds (the test profile included) check each access. Measured on the
-    // 512² grid benches: 6–8% of the solve time.
+    // arc ids stored in the lists (`first`, `next`) and in parent links are
+    // `< arcs.len()`, which is even, so `a ^ 1` is in range too. Debug builds (the test
+    // profile included) check each access. Measured on the 512² grid benches: 6–8% of the
+    // solve time.
 
     #[inline(always)]
     fn node(&self, i: usize) -> &Node<C> {
@@ -73,27 +73,20 @@ impl<C: Capacity> MaxFlow<C> {
         sister.r_cap = r + delta;
     }
 
-    /// The range of node `i`'s arcs in `adj`.
+    /// The first arc of node `i`'s list, or [`END_OF_LIST`].
     #[inline(always)]
-    fn arc_range(&self, i: usize) -> (usize, usize) {
-        debug_assert!(i + 1 < self.first.len() && self.adj_valid);
-        // SAFETY: `i + 1 < first.len()` by the invariants above.
-        let (start, end) = unsafe {
-            (
-                *self.first.get_unchecked(i) & FIRST_MASK,
-                *self.first.get_unchecked(i + 1) & FIRST_MASK,
-            )
-        };
-        debug_assert!(start <= end && end as usize <= self.adj.len());
-        (start as usize, end as usize)
+    fn first_arc(&self, i: usize) -> u32 {
+        debug_assert!(i < self.first.len());
+        // SAFETY: `i < first.len() = num_nodes` by the invariants above.
+        unsafe { *self.first.get_unchecked(i) & FIRST_MASK }
     }
 
-    /// The `k`-th entry of `adj`, for `k` in an [`arc_range`](Self::arc_range).
+    /// The arc after `a` in its tail's list, or [`END_OF_LIST`].
     #[inline(always)]
-    fn adj_at(&self, k: usize) -> usize {
-        debug_assert!(k < self.adj.len());
-        // SAFETY: `k` lies in a range of `arc_range`, whose end is `≤ adj.len()`.
-        unsafe { *self.adj.get_unchecked(k) as usize }
+    fn next_arc(&self, a: u32) -> u32 {
+        debug_assert!((a as usize) < self.next.len());
+        // SAFETY: `a` is an arc id, `< arcs.len() = next.len()`.
+        unsafe { *self.next.get_unchecked(a as usize) }
     }
 }
 
@@ -103,10 +96,7 @@ impl<C: Capacity> MaxFlow<C> {
     /// available from [`segment`](Self::segment) and [`cut_edges`](Self::cut_edges).
     ///
     /// The solve continues from the current flow: calling it twice returns the same value.
-    /// The first call also builds the adjacency array (a counting sort of the arcs by
-    /// tail), as does the first call after new nodes or edges.
     pub fn maxflow(&mut self) -> C {
-        self.build_adjacency();
         self.init_fresh();
         self.run();
         self.trees_valid = true;
@@ -123,7 +113,6 @@ impl<C: Capacity> MaxFlow<C> {
         if !self.trees_valid {
             return self.maxflow();
         }
-        self.build_adjacency();
         self.init_reuse();
         self.run();
         self.flow
@@ -265,9 +254,10 @@ impl<C: Capacity> MaxFlow<C> {
                 // `i` joins (or switches to) the tree `side`: its children in the other
                 // tree lose their parent, and neighbours of the other tree that have a
                 // residual arc towards `i` may now reach it.
-                let (start, end) = self.arc_range(iu);
-                for k in start..end {
-                    let a = self.adj_at(k);
+                let mut next = self.first_arc(iu);
+                while next != END_OF_LIST {
+                    let a = next as usize;
+                    next = self.next_arc(next);
                     let j = self.head(a);
                     if self.first[j] & MARK_BIT != 0 {
                         continue;
@@ -353,10 +343,11 @@ impl<C: Capacity> MaxFlow<C> {
     /// the sink tree, or [`NONE`].
     #[inline(always)]
     fn grow<const SIDE: u32>(&mut self, i: usize) -> u32 {
-        let (start, end) = self.arc_range(i);
         let Node { ts, dist, .. } = *self.node(i);
-        for k in start..end {
-            let a = self.adj_at(k);
+        let mut next = self.first_arc(i);
+        while next != END_OF_LIST {
+            let a = next as usize;
+            next = self.next_arc(next);
             let residual = if SIDE == SINK {
                 self.r_cap(a ^ 1)
             } else {
@@ -500,12 +491,13 @@ impl<C: Capacity> MaxFlow<C> {
 
     /// One orphan `i` of the tree `SIDE`.
     fn process_orphan<const SIDE: u32>(&mut self, i: usize) {
-        let (start, end) = self.arc_range(i);
         let time = self.time;
         let mut d_min = INFINITE_D;
         let mut a0_min = NONE;
-        for k in start..end {
-            let a0 = self.adj_at(k);
+        let mut next = self.first_arc(i);
+        while next != END_OF_LIST {
+            let a0 = next as usize;
+            next = self.next_arc(next);
             if !self.toward_terminal::<SIDE>(a0).is_positive() {
                 continue;
             }
@@ -542,8 +534,10 @@ impl<C: Capacity> MaxFlow<C> {
         // No parent: `i` becomes free; its children are orphaned and the neighbours that
         // could grow into it are activated.
         self.node_mut(i).parent = FREE;
-        for k in start..end {
-            let a0 = self.adj_at(k);
+        let mut next = self.first_arc(i);
+        while next != END_OF_LIST {
+            let a0 = next as usize;
+            next = self.next_arc(next);
             let j = self.head(a0);
             let pj = self.node(j).parent;
             if !in_tree(pj, SIDE) {

@@ -21,8 +21,10 @@ pub(super) const SINK: u32 = 1;
 
 /// Bit of a [`MaxFlow::first`] entry: the node is in the list of marked nodes.
 pub(super) const MARK_BIT: u32 = 1 << 31;
-/// The CSR offset (or, while the adjacency is stale, the degree) in a `first` entry.
+/// The arc id in a `first` entry.
 pub(super) const FIRST_MASK: u32 = MARK_BIT - 1;
+/// End of a node's arc list (in `first` and `next`).
+pub(super) const END_OF_LIST: u32 = FIRST_MASK;
 
 /// Most arcs (twice the edges) a graph may hold: arc ids stay below the two special links.
 const MAX_ARCS: usize = LINK_ORPHAN as usize - 1;
@@ -129,20 +131,17 @@ pub(super) struct Arc<C> {
 #[derive(Clone)]
 pub struct MaxFlow<C: Capacity> {
     pub(super) nodes: Vec<Node<C>>,
-    /// `num_nodes + 1` entries. While `adj_valid`: the start of each node's arcs in `adj`
-    /// (the last entry closes the last range); otherwise each node's degree. Bit 31 is
-    /// [`MARK_BIT`].
+    /// The first arc of each node's list (or [`END_OF_LIST`]), with [`MARK_BIT`].
     pub(super) first: Vec<u32>,
     /// Arcs in pairs: `2e` is edge `e`'s forward arc, `2e + 1` its reverse.
     pub(super) arcs: Vec<Arc<C>>,
-    /// Arc ids grouped by tail (CSR), valid while `adj_valid`.
-    pub(super) adj: Vec<u32>,
+    /// The arc after each arc in its tail's list (or [`END_OF_LIST`]).
+    pub(super) next: Vec<u32>,
     /// Capacity of every arc as last given by the caller.
     pub(super) caps: Vec<C>,
     /// Terminal capacities `(c_s, c_t)` of every node as given by the caller (summed).
     pub(super) tweights: Vec<[C; 2]>,
     pub(super) flow: C,
-    pub(super) adj_valid: bool,
     /// A solve has run and its search trees may seed [`MaxFlow::maxflow_reuse`].
     pub(super) trees_valid: bool,
     pub(super) queue_first: u32,
@@ -177,19 +176,14 @@ impl<C: Capacity> MaxFlow<C> {
     /// An empty graph with room for `nodes` nodes and `edges` calls of
     /// [`add_edge`](Self::add_edge) before reallocating.
     pub fn with_capacity(nodes: usize, edges: usize) -> Self {
-        let mut first = Vec::with_capacity(nodes + 1);
-        first.push(0);
         MaxFlow {
             nodes: Vec::with_capacity(nodes),
-            first,
+            first: Vec::with_capacity(nodes),
             arcs: Vec::with_capacity(2 * edges),
-            // Allocated in full now (and written, so its pages exist) rather than in the
-            // first solve, which only fills it.
-            adj: vec![0; 2 * edges],
+            next: Vec::with_capacity(2 * edges),
             caps: Vec::with_capacity(2 * edges),
             tweights: Vec::with_capacity(nodes),
             flow: C::ZERO,
-            adj_valid: false,
             trees_valid: false,
             queue_first: NONE,
             queue_last: NONE,
@@ -200,14 +194,15 @@ impl<C: Capacity> MaxFlow<C> {
     }
 
     /// Memory per arc (half an edge) in bytes, from the sizes of the stored records: the arc
-    /// (head, residual), its CSR entry and its original capacity. 16 for `i32`, 28 for `f64`.
+    /// (head, residual), its list link and its original capacity. 16 for `i32`, 24 for `f64`.
     pub const fn bytes_per_arc() -> usize {
         size_of::<Arc<C>>() + size_of::<u32>() + size_of::<C>()
     }
 
     /// Memory per node in bytes, from the sizes of the stored records: the solver state
     /// (residual terminal capacity, parent and tree side, queue link, timestamp, distance),
-    /// the CSR offset and the caller's terminal capacities. 32 for `i32`, 44 for `f64`.
+    /// the head of its arc list and the caller's terminal capacities. 32 for `i32`, 44 for
+    /// `f64`.
     pub const fn bytes_per_node() -> usize {
         size_of::<Node<C>>() + size_of::<u32>() + size_of::<[C; 2]>()
     }
@@ -217,7 +212,7 @@ impl<C: Capacity> MaxFlow<C> {
         self.nodes.capacity() * size_of::<Node<C>>()
             + self.first.capacity() * size_of::<u32>()
             + self.arcs.capacity() * size_of::<Arc<C>>()
-            + self.adj.capacity() * size_of::<u32>()
+            + self.next.capacity() * size_of::<u32>()
             + self.caps.capacity() * size_of::<C>()
             + self.tweights.capacity() * size_of::<[C; 2]>()
             + self.orphans.capacity() * size_of::<u32>()
@@ -234,15 +229,10 @@ impl<C: Capacity> MaxFlow<C> {
             start + n <= MAX_NODES,
             "MaxFlow: more than {MAX_NODES} nodes"
         );
-        if n > 0 {
-            self.unbuild_adjacency();
-            // New nodes are free and have no arcs yet.
-            self.nodes.resize(start + n, Node::FRESH);
-            // The old closing entry becomes the first new node's degree.
-            self.first[start] = 0;
-            self.first.resize(start + n + 1, 0);
-            self.tweights.resize(start + n, [C::ZERO; 2]);
-        }
+        // New nodes are free and have no arcs yet.
+        self.nodes.resize(start + n, Node::FRESH);
+        self.first.resize(start + n, END_OF_LIST);
+        self.tweights.resize(start + n, [C::ZERO; 2]);
         start as NodeId
     }
 
@@ -333,7 +323,6 @@ impl<C: Capacity> MaxFlow<C> {
             "MaxFlow: more than {} edges",
             MAX_ARCS / 2
         );
-        self.unbuild_adjacency();
         let a = self.arcs.len() as ArcId;
         self.arcs.push(Arc {
             head: j,
@@ -345,8 +334,12 @@ impl<C: Capacity> MaxFlow<C> {
         });
         self.caps.push(cap);
         self.caps.push(rev_cap);
-        self.first[i as usize] += 1;
-        self.first[j as usize] += 1;
+        // Each arc goes to the front of its tail's list, as in the Boykov–Kolmogorov code.
+        for (tail, arc) in [(i, a), (j, a + 1)] {
+            let f = &mut self.first[tail as usize];
+            self.next.push(*f & FIRST_MASK);
+            *f = (*f & MARK_BIT) | arc;
+        }
         if self.trees_valid {
             self.mark_node(i);
             self.mark_node(j);
@@ -476,12 +469,11 @@ impl<C: Capacity> MaxFlow<C> {
     pub fn reset(&mut self) {
         self.nodes.clear();
         self.first.clear();
-        self.first.push(0);
         self.arcs.clear();
+        self.next.clear();
         self.caps.clear();
         self.tweights.clear();
         self.flow = C::ZERO;
-        self.adj_valid = false;
         self.trees_valid = false;
         self.queue_first = NONE;
         self.queue_last = NONE;
@@ -601,51 +593,5 @@ impl<C: Capacity> MaxFlow<C> {
             "MaxFlow: node {node} out of range"
         );
         self.nodes[node as usize].tr_cap
-    }
-
-    /// Turns the CSR offsets back into degrees before the graph grows.
-    #[inline]
-    fn unbuild_adjacency(&mut self) {
-        if !self.adj_valid {
-            return;
-        }
-        let n = self.num_nodes();
-        for i in 0..n {
-            let deg = (self.first[i + 1] & FIRST_MASK) - (self.first[i] & FIRST_MASK);
-            self.first[i] = (self.first[i] & MARK_BIT) | deg;
-        }
-        self.adj_valid = false;
-    }
-
-    /// Groups the arc ids by tail into `adj` (a counting sort: the degrees kept by
-    /// `add_edge` become end offsets, and a backward pass over the arcs places each one and
-    /// moves its tail's offset down to the start). Arc ids and parents are untouched, so
-    /// search trees survive a rebuild.
-    pub(super) fn build_adjacency(&mut self) {
-        if self.adj_valid {
-            return;
-        }
-        let n = self.num_nodes();
-        let m = self.arcs.len();
-        let first = &mut self.first[..];
-        let mut end = 0u32;
-        for f in first[..n].iter_mut() {
-            end += *f & FIRST_MASK;
-            *f = (*f & MARK_BIT) | end;
-        }
-        first[n] = m as u32;
-        if self.adj.len() < m {
-            self.adj.resize(m, 0);
-        }
-        let adj = &mut self.adj[..m];
-        for (e, pair) in self.arcs.chunks_exact(2).enumerate() {
-            // The tail of each arc is the head of its sister.
-            let (tail, head) = (pair[1].head as usize, pair[0].head as usize);
-            first[head] -= 1;
-            adj[(first[head] & FIRST_MASK) as usize] = 2 * e as u32 + 1;
-            first[tail] -= 1;
-            adj[(first[tail] & FIRST_MASK) as usize] = 2 * e as u32;
-        }
-        self.adj_valid = true;
     }
 }

@@ -9,9 +9,13 @@
 //! Inference in Markov Random Fields", IEEE TPAMI 29(12), 2007 ([`MaxFlow::maxflow_reuse`]).
 //!
 //! The layout is index based: arcs live in reverse pairs (the sister of arc `a` is `a ^ 1`),
-//! every index is a `u32`, the arcs leaving a node are found through a CSR array built by
-//! the first solve, and each node keeps a single residual terminal capacity (positive:
-//! residual from the source, negative: residual to the sink).
+//! every index is a `u32`, and each node keeps a single residual terminal capacity
+//! (positive: residual from the source, negative: residual to the sink). The arcs leaving
+//! a node form a list threaded through a separate `next` array, newest first as in the
+//! Boykov–Kolmogorov code (so both visit arcs in the same order and compute the same flow,
+//! bit for bit with `f64`). A CSR array sorted by tail at the first solve was tried and
+//! measured slower on the 512² grid benches: its counting sort cost 15–20% of the solve,
+//! more than the list walks it saved; on k-NN graphs it was about 15% faster.
 
 mod bk;
 mod graph;
