@@ -156,12 +156,12 @@ impl DimacsProblem {
         let mut snk = vec![0.0f64; self.nodes];
         let mut direct = 0.0;
         let mut inner = 0usize;
-        for a in &self.arcs {
+        for a in self.arcs.iter().filter(|a| carries_flow(a, s, t)) {
             match (a.from == s, a.to == t) {
                 (true, true) => direct += a.capacity,
                 (true, false) => src[a.to as usize] += a.capacity,
                 (false, true) => snk[a.from as usize] += a.capacity,
-                (false, false) => inner += usable_inner_arc(a, s, t) as usize,
+                (false, false) => inner += 1,
             }
         }
         let mut g = MaxFlow::<C>::with_capacity(self.nodes, inner);
@@ -171,9 +171,9 @@ impl DimacsProblem {
                 g.add_tweights(v as u32, C::from_f64(src[v]), C::from_f64(snk[v]));
             }
         }
-        for a in &self.arcs {
-            if a.from != s && a.to != t && usable_inner_arc(a, s, t) {
-                g.add_edge(a.from, a.to, C::from_f64(a.capacity), C::from_f64(0.0));
+        for a in self.arcs.iter().filter(|a| carries_flow(a, s, t)) {
+            if a.from != s && a.to != t {
+                g.add_edge(a.from, a.to, C::from_f64(a.capacity), C::ZERO);
             }
         }
         (g, direct)
@@ -201,12 +201,16 @@ impl DimacsProblem {
         let mut src = vec![0.0f64; self.nodes];
         let mut snk = vec![0.0f64; self.nodes];
         let mut total_src = 0.0;
+        let (s, t) = (self.source, self.sink);
         for (k, a) in self.arcs.iter().enumerate() {
             exact(&|| format!("capacity of arc {k}"), a.capacity)?;
-            if a.from == self.source && a.to != self.sink {
+            if !carries_flow(a, s, t) {
+                continue;
+            }
+            if a.from == s && a.to != t {
                 src[a.to as usize] += a.capacity;
                 total_src += a.capacity;
-            } else if a.to == self.sink && a.from != self.source {
+            } else if a.to == t && a.from != s {
                 snk[a.from as usize] += a.capacity;
             }
         }
@@ -219,11 +223,11 @@ impl DimacsProblem {
     }
 }
 
-/// Whether an arc between two non-terminal-side ends can carry flow (see
-/// [`DimacsProblem::to_maxflow`]): not into the source, not out of the sink, not a loop.
+/// Whether an arc can carry flow in some maximum flow: not a self loop, not into the source,
+/// not out of the sink (see [`DimacsProblem::to_maxflow`]).
 #[inline]
-fn usable_inner_arc(a: &DimacsArc, s: u32, t: u32) -> bool {
-    a.to != s && a.from != t && a.from != a.to
+fn carries_flow(a: &DimacsArc, s: u32, t: u32) -> bool {
+    a.from != a.to && a.to != s && a.from != t
 }
 
 #[inline]
