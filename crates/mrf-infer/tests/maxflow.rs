@@ -320,6 +320,43 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// Capacities spanning 10⁻³⁰⁰…10³⁰⁰ (plus subnormals and zeros): the solve terminates,
+    /// no residual capacity crosses the cut, and the flow equals the cut's capacity up to
+    /// rounding relative to the largest capacity.
+    #[test]
+    fn float_extreme_magnitudes_terminate(
+        inst in instance(30, 120, false),
+        exponents in prop::collection::vec(-300.0f64..300.0, 64),
+    ) {
+        let mut k = 0usize;
+        let mut next = |x: i64| {
+            k += 1;
+            match x % 4 {
+                0 => 0.0,
+                1 => f64::from_bits(1 + k as u64),
+                _ => x as f64 * 10f64.powf(exponents[k % exponents.len()]),
+            }
+        };
+        let finst = Instance {
+            tweights: inst.tweights.iter().map(|&(s, t)| (next(s), next(t))).collect(),
+            edges: inst.edges.iter().map(|&(i, j, c, r)| (i, j, next(c), next(r))).collect(),
+        };
+        let (mut g, _) = build(&finst);
+        let flow = g.maxflow();
+        prop_assert!(flow.is_finite() && flow >= 0.0);
+        let largest = finst
+            .edges
+            .iter()
+            .map(|e| e.2.max(e.3))
+            .chain(finst.tweights.iter().map(|t| t.0.max(t.1)))
+            .fold(0.0, f64::max);
+        check_certificate(&g, 1e-9 * largest);
+    }
+}
+
 fn refill(g: &mut MaxFlow<i32>, inst: &Instance) {
     g.add_nodes(inst.tweights.len());
     for (i, &(s, t)) in inst.tweights.iter().enumerate() {

@@ -188,11 +188,12 @@ impl<C: Capacity> MaxFlow<C> {
         self.time = 0;
         let mut first = NONE;
         let mut last = NONE;
-        for (i, node) in self.nodes.iter_mut().enumerate() {
+        for i in 0..self.nodes.len() {
+            let node = self.node_mut(i);
             let tr = node.tr_cap;
             let parent = if tr.is_positive() {
                 parent_of(LINK_TERMINAL, 0)
-            } else if tr < C::ZERO {
+            } else if tr.is_negative() {
                 parent_of(LINK_TERMINAL, SINK)
             } else {
                 FREE
@@ -205,26 +206,19 @@ impl<C: Capacity> MaxFlow<C> {
                 dist: 1,
             };
             if parent != FREE {
-                // Each root is linked in when the next one is found; the last one points
-                // to itself.
                 if last == NONE {
                     first = i as u32;
+                } else {
+                    self.node_mut(last as usize).next = i as u32;
                 }
                 last = i as u32;
             }
         }
+        if last != NONE {
+            self.node_mut(last as usize).next = last;
+        }
         self.queue_first = first;
         self.queue_last = last;
-        if first != NONE {
-            let mut prev = first as usize;
-            for i in first as usize + 1..=last as usize {
-                if self.nodes[i].parent != FREE {
-                    self.nodes[prev].next = i as u32;
-                    prev = i;
-                }
-            }
-            self.nodes[prev].next = prev as u32;
-        }
     }
 
     /// Kohli–Torr re-initialisation: the previous trees stay; each marked node becomes a
@@ -551,5 +545,169 @@ impl<C: Capacity> MaxFlow<C> {
                 self.set_orphan_rear(j);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::rngs::ChaCha8Rng;
+    use rand::{RngExt, SeedableRng};
+
+    use super::*;
+    use crate::maxflow::Segment;
+
+    /// The state BK ends in, which `segment` relies on: every tree link is an arc out of
+    /// its node into a node of the same tree with residual capacity towards the terminal,
+    /// roots have terminal residual of their tree's sign, nothing is queued or orphaned,
+    /// and no residual arc leaves the source tree or enters the sink tree.
+    fn check_final_trees<C: Capacity>(g: &MaxFlow<C>) {
+        assert!(g.orphans.is_empty());
+        assert_eq!(g.queue_first, NONE);
+        for i in 0..g.num_nodes() {
+            let node = g.nodes[i];
+            assert_eq!(node.next, NONE, "node {i} still queued");
+            let tr = node.tr_cap;
+            if tr.is_positive() {
+                assert!(
+                    in_tree(node.parent, 0),
+                    "node {i} has source residual outside the source tree"
+                );
+            }
+            if tr.is_negative() {
+                assert!(
+                    in_tree(node.parent, SINK),
+                    "node {i} has sink residual outside the sink tree"
+                );
+            }
+            if node.parent == FREE {
+                continue;
+            }
+            let side = node.parent & SINK;
+            let link = node.parent >> 1;
+            assert_ne!(link, LINK_ORPHAN, "node {i} left an orphan");
+            if link == LINK_TERMINAL {
+                assert!(
+                    if side == SINK {
+                        tr.is_negative()
+                    } else {
+                        tr.is_positive()
+                    },
+                    "root {i}"
+                );
+                continue;
+            }
+            let a = link as usize;
+            assert_eq!(
+                g.arcs[a ^ 1].head as usize,
+                i,
+                "the parent arc of {i} starts elsewhere"
+            );
+            let p = g.arcs[a].head as usize;
+            assert!(
+                in_tree(g.nodes[p].parent, side),
+                "parent {p} of {i} is in another tree"
+            );
+            let residual = if side == SINK {
+                g.arcs[a].r_cap
+            } else {
+                g.arcs[a ^ 1].r_cap
+            };
+            assert!(residual.is_positive(), "tree arc into {i} is saturated");
+        }
+        for a in 0..g.arcs.len() {
+            if !g.arcs[a].r_cap.is_positive() {
+                continue;
+            }
+            let (tail, head) = (g.arcs[a ^ 1].head as usize, g.arcs[a].head as usize);
+            if in_tree(g.nodes[tail].parent, 0) {
+                assert!(
+                    in_tree(g.nodes[head].parent, 0),
+                    "residual arc {a} leaves the source tree"
+                );
+            }
+            if in_tree(g.nodes[head].parent, SINK) {
+                assert!(
+                    in_tree(g.nodes[tail].parent, SINK),
+                    "residual arc {a} enters the sink tree"
+                );
+            }
+        }
+    }
+
+    fn random_graph(rng: &mut ChaCha8Rng, n: usize, m: usize) -> MaxFlow<i64> {
+        let mut g = MaxFlow::new();
+        g.add_nodes(n);
+        for i in 0..n as u32 {
+            g.add_tweights(i, rng.random_range(-5..15), rng.random_range(-5..15));
+        }
+        for _ in 0..m {
+            let i = rng.random_range(0..n as u32);
+            let j = (i + rng.random_range(1..n as u32)) % n as u32;
+            g.add_edge(i, j, rng.random_range(0..10), rng.random_range(0..10));
+        }
+        g
+    }
+
+    #[test]
+    fn trees_are_consistent_after_fresh_and_reused_solves() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..200 {
+            let n = rng.random_range(2..40);
+            let m = rng.random_range(0..4 * n);
+            let mut g = random_graph(&mut rng, n, m);
+            g.maxflow();
+            check_final_trees(&g);
+            for _ in 0..3 {
+                for _ in 0..rng.random_range(1..6) {
+                    if m > 0 && rng.random_bool(0.5) {
+                        let e = rng.random_range(0..m as u32);
+                        g.set_edge_capacity(
+                            2 * e,
+                            rng.random_range(0..10),
+                            rng.random_range(0..10),
+                        );
+                    } else {
+                        let i = rng.random_range(0..n as u32);
+                        g.set_tweights(i, rng.random_range(-5..15), rng.random_range(-5..15));
+                    }
+                }
+                g.maxflow_reuse();
+                check_final_trees(&g);
+            }
+        }
+    }
+
+    /// The clock restarts before it wraps, and the solve is unaffected.
+    #[test]
+    fn clock_wrap_around() {
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        for _ in 0..20 {
+            let mut g = random_graph(&mut rng, 30, 90);
+            let mut reference = g.clone();
+            let expected = reference.maxflow();
+            g.init_fresh();
+            g.time = u32::MAX - 3;
+            for node in &mut g.nodes {
+                node.ts = u32::MAX - 4;
+            }
+            g.run();
+            g.trees_valid = true;
+            assert_eq!(g.flow(), expected);
+            assert!(g.time < 1000, "the clock restarted");
+            check_final_trees(&g);
+        }
+    }
+
+    /// Free nodes go to the source side; nodes of the sink tree to the sink side.
+    #[test]
+    fn segments_follow_the_trees() {
+        let mut g = MaxFlow::<i32>::new();
+        g.add_nodes(3);
+        g.add_tweights(0, 0, 4);
+        g.add_edge(1, 0, 2, 0);
+        assert_eq!(g.maxflow(), 0);
+        assert_eq!(g.segment(0), Segment::Sink);
+        assert_eq!(g.segment(1), Segment::Sink, "node 1 reaches t through 0");
+        assert_eq!(g.segment(2), Segment::Source, "a free node");
     }
 }
