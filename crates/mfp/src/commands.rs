@@ -371,8 +371,8 @@ pub fn generate(suite: Suite, out: &Path, quick: bool) -> Result<Value, CliError
                 add_flow(&format!("grid{side}_contrast_int"), instances::grid_segmentation(side, GridWeights::Contrast, true, 1))?;
                 add_flow(&format!("grid{side}_contrast_float"), instances::grid_segmentation(side, GridWeights::Contrast, false, 1))?;
             }
-            add_flow("knn100k_2d_float", instances::knn_segmentation(100_000, 2, 6, false, 2))?;
-            add_flow("knn100k_6d_float", instances::knn_segmentation(100_000, 6, 6, false, 3))?;
+            add_flow("knn100k_2d_float", instances::knn_segmentation(100_000, 2, 6, false, 2)?)?;
+            add_flow("knn100k_6d_float", instances::knn_segmentation(100_000, 6, 6, false, 3)?)?;
         }
         Suite::Examples => {
             add_flow("grid64_contrast_int", instances::grid_segmentation(64, GridWeights::Contrast, true, 1))?;

@@ -5,6 +5,7 @@
 //! Images are synthetic — piecewise-constant shapes plus Gaussian noise — because the project
 //! ships no image data; each generator documents its model.
 
+use mrf_graph::{KnnGraphParams, KnnMode, Points};
 use mrf_infer::{Edge, InferError, PairwiseCost, PairwiseMrf};
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
@@ -153,57 +154,16 @@ fn segmentation_from(
     }
 }
 
-/// Exact k nearest neighbours (brute force over a uniform grid of buckets), symmetrised:
-/// returns each undirected pair `(i, j)`, `i < j`, once, sorted.
-fn knn_pairs(points: &[f64], dim: usize, k: usize) -> Vec<(u32, u32)> {
-    let n = points.len() / dim;
-    let dist2 = |i: usize, j: usize| -> f64 {
-        (0..dim)
-            .map(|d| (points[i * dim + d] - points[j * dim + d]).powi(2))
-            .sum()
-    };
-    // Buckets over the first two coordinates; ring search until k neighbours are provably found.
-    let cells = ((n as f64 / 4.0).sqrt().floor() as usize).max(1);
-    let cell_of = |v: f64| ((v * cells as f64) as usize).min(cells - 1);
-    let mut buckets = vec![Vec::new(); cells * cells];
-    for i in 0..n {
-        buckets[cell_of(points[i * dim + 1]) * cells + cell_of(points[i * dim])].push(i as u32);
-    }
-    let mut pairs = Vec::with_capacity(n * k);
-    let mut best: Vec<(f64, u32)> = Vec::new();
-    for i in 0..n {
-        let (cx, cy) = (cell_of(points[i * dim]), cell_of(points[i * dim + 1]));
-        let mut ring = 0usize;
-        loop {
-            best.clear();
-            let (x0, x1) = (cx.saturating_sub(ring), (cx + ring).min(cells - 1));
-            let (y0, y1) = (cy.saturating_sub(ring), (cy + ring).min(cells - 1));
-            for y in y0..=y1 {
-                for x in x0..=x1 {
-                    for &j in &buckets[y * cells + x] {
-                        if j as usize != i {
-                            best.push((dist2(i, j as usize), j));
-                        }
-                    }
-                }
-            }
-            best.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            // Everything within `ring` cells is seen; a point outside is at least this far.
-            let covered = ring as f64 / cells as f64;
-            let whole = x0 == 0 && y0 == 0 && x1 == cells - 1 && y1 == cells - 1;
-            if best.len() >= k && (whole || best[k - 1].0 <= covered * covered) {
-                break;
-            }
-            ring += 1;
-        }
-        for &(_, j) in best.iter().take(k) {
-            let (a, b) = if (i as u32) < j { (i as u32, j) } else { (j, i as u32) };
-            pairs.push((a, b));
-        }
-    }
+/// The symmetric k-NN graph of `points` (exact, mrf-graph's k-d tree): each undirected pair
+/// `(i, j)`, `i < j`, once, sorted.
+fn knn_pairs(points: &[f64], dim: usize, k: usize) -> Result<Vec<(u32, u32)>, InferError> {
+    let graph = KnnGraphParams::new(k)
+        .mode(KnnMode::Symmetric)
+        .check()?
+        .build_euclidean(Points::new(points, dim)?)?;
+    let mut pairs: Vec<(u32, u32)> = graph.edges().map(|(i, j, _)| (i, j)).collect();
     pairs.sort_unstable();
-    pairs.dedup();
-    pairs
+    Ok(pairs)
 }
 
 /// `n` uniform points in `[0, 1]^dim`, row-major.
@@ -216,7 +176,13 @@ pub fn random_points(n: usize, dim: usize, seed: u64) -> Vec<f64> {
 /// "intensity" of a point is 180 inside a ball of radius 0.35 around the centre and 70
 /// outside, plus noise (σ = 45); terminal and edge weights as in [`grid_segmentation`] with
 /// contrast weights.
-pub fn knn_segmentation(n: usize, dim: usize, k: usize, integral: bool, seed: u64) -> FlowInstance {
+pub fn knn_segmentation(
+    n: usize,
+    dim: usize,
+    k: usize,
+    integral: bool,
+    seed: u64,
+) -> Result<FlowInstance, InferError> {
     let points = random_points(n, dim, seed);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
     let normal = Normal::new(0.0, 45.0).expect("valid σ");
@@ -227,8 +193,8 @@ pub fn knn_segmentation(n: usize, dim: usize, k: usize, integral: bool, seed: u6
             (level + normal.sample(&mut rng)).clamp(0.0, 255.0)
         })
         .collect();
-    let edges = knn_pairs(&points, dim, k);
-    segmentation_from(&image, &edges, GridWeights::Contrast, integral)
+    let edges = knn_pairs(&points, dim, k)?;
+    Ok(segmentation_from(&image, &edges, GridWeights::Contrast, integral))
 }
 
 /// Pairwise cost family of a generated multi-label instance.
@@ -359,7 +325,7 @@ pub fn knn_labels(n: usize, labels: u32, k: usize, seed: u64) -> Result<Pairwise
         let obs = if rng.random_bool(0.3) { rng.random_range(0..labels) } else { truth };
         unary.extend((0..labels).map(|a| (a.abs_diff(obs).min(4) * 10) as f64));
     }
-    let edges = knn_pairs(&points, 2, k)
+    let edges = knn_pairs(&points, 2, k)?
         .into_iter()
         .map(|(i, j)| Edge::new(i, j, 1.0))
         .collect();
@@ -374,7 +340,7 @@ mod tests {
     fn knn_pairs_match_brute_force() {
         for (n, dim, k) in [(300, 2, 6), (200, 6, 5), (50, 3, 49)] {
             let pts = random_points(n, dim, 7);
-            let got = knn_pairs(&pts, dim, k);
+            let got = knn_pairs(&pts, dim, k).unwrap();
             let mut want = Vec::new();
             for i in 0..n {
                 let mut d: Vec<(f64, usize)> = (0..n)
