@@ -99,13 +99,15 @@ pub(super) struct Arc<C> {
 ///
 /// # Floating point
 ///
-/// With `f64`, residuals `≤ 0` (and NaN) are saturated. Every augmentation saturates its
-/// bottleneck exactly (`r − r = 0` in IEEE arithmetic) and never drives a residual below
-/// zero (`r − b ≥ 0` when `b ≤ r`), so each augmentation removes at least one residual arc or
-/// terminal link and there is no tolerance to tune; tiny residuals left by rounding are
-/// ordinary capacities and are used up like any other. The flow value is a sum of path
-/// bottlenecks in augmentation order and may differ from the exact min-cut capacity by
-/// rounding. Infinite capacities are allowed (an infinite `s`–`t` path gives an infinite flow).
+/// With `f64`, residuals `≤ 0` (and NaN) are saturated, as in the Boykov–Kolmogorov code, and
+/// there is no tolerance to tune. Every augmentation saturates its bottleneck exactly
+/// (`r − r = 0` in IEEE arithmetic) and never drives a residual below zero (`r − b ≥ 0` when
+/// `b ≤ r`), so each one removes at least one residual arc or terminal link and tiny
+/// residuals left by rounding are used up like any other capacity rather than chased
+/// forever. The solver visits arcs in the same order as the C++ code and so computes the
+/// same flow, bit for bit. The flow value is a sum of bottlenecks in augmentation order and
+/// may differ from the exact min-cut capacity by rounding. Infinite capacities are allowed
+/// (an infinite `s`–`t` path gives an infinite flow).
 ///
 /// # Integers
 ///
@@ -219,6 +221,14 @@ impl<C: Capacity> MaxFlow<C> {
             + self.marked.capacity() * size_of::<u32>()
     }
 
+    /// Adds one node with no terminal capacity and returns its id.
+    ///
+    /// # Panics
+    /// If the graph would exceed `u32::MAX − 1` nodes.
+    pub fn add_node(&mut self) -> NodeId {
+        self.add_nodes(1)
+    }
+
     /// Adds `n` nodes with no terminal capacity and returns the id of the first.
     ///
     /// # Panics
@@ -301,7 +311,8 @@ impl<C: Capacity> MaxFlow<C> {
     /// returns the forward arc's id (the reverse one is `id ^ 1`). Parallel pairs are fine.
     ///
     /// Requires `i ≠ j` and `cap, rev_cap ≥ 0` (checked in debug builds only; use
-    /// [`try_add_edge`](Self::try_add_edge) for unchecked input). After a solve both ends are
+    /// [`try_add_edge`](Self::try_add_edge) for unchecked input; a self loop is harmless,
+    /// a negative capacity is not). After a solve both ends are
     /// marked for [`maxflow_reuse`](Self::maxflow_reuse).
     ///
     /// # Panics
@@ -394,12 +405,12 @@ impl<C: Capacity> MaxFlow<C> {
     /// [`maxflow_reuse`](Self::maxflow_reuse).
     ///
     /// The flow on the pair is kept when the new capacities allow it. When the current flow
-    /// `f` along one direction exceeds the new capacity `c'`, the excess `δ = f − c'` is
-    /// sent back and the two ends are reparametrised (Kohli & Torr 2005): the tail gains `δ`
-    /// of residual source capacity, the head `δ` of residual sink capacity, and the flow
-    /// value drops by the part of those changes that no longer cancels, so every cut keeps
-    /// the identity `capacity = flow + residual capacity` and the flow stays feasible.
-    /// Requires `cap, rev_cap ≥ 0` (checked in debug builds only).
+    /// `f` along one direction exceeds the new capacity `c'`, the pair keeps `c'` and the
+    /// excess `δ = f − c'` is taken out through the terminals (Kohli & Torr 2005): the source
+    /// capacity of the arc's tail and the sink capacity of its head both grow by `δ`, which
+    /// raises every cut by `δ`, and the flow value drops by `δ` to match, so the flow stays
+    /// feasible and every cut keeps `capacity = flow + residual capacity`. Requires
+    /// `cap, rev_cap ≥ 0` (checked in debug builds only).
     ///
     /// # Panics
     /// If `arc` is out of range.
@@ -436,11 +447,13 @@ impl<C: Capacity> MaxFlow<C> {
         self.mark_node(head);
     }
 
-    /// `delta` units of flow `from → to` were withdrawn: `from` is left with an excess,
-    /// `to` with a deficit. Adding `delta` to `c_s(from)` and `c_t(to)` changes every cut
-    /// by the constant `delta` (the arc term `δ[from ∈ S][to ∈ T] − δ[to ∈ S][from ∈ T]`
-    /// equals `δ[from ∈ S] − δ[to ∈ S]`), so the flow value drops by `delta` on top of
-    /// what [`shift_terminal`](Self::shift_terminal) books.
+    /// The pair now carries `delta` less flow `from → to`, leaving `from` with an excess and
+    /// `to` with a deficit. Kohli & Torr's reparametrisation: `delta` is added to both
+    /// `c_s(from)` and `c_t(to)` (booked by [`shift_terminal`](Self::shift_terminal) like
+    /// `add_tweights`), which restores conservation and raises every cut `(S, T)` by exactly
+    /// `delta`: the withdrawn flow changes its residual capacity by `δ([from ∈ S] − [to ∈ S])`
+    /// and the new terminal capacities add `δ([from ∈ T] + [to ∈ S])`. The caller's graph
+    /// lacks that constant, so its flow value is `delta` less.
     fn return_excess(&mut self, from: NodeId, to: NodeId, delta: C) {
         self.shift_terminal(from, delta, C::ZERO);
         self.shift_terminal(to, C::ZERO, delta);
