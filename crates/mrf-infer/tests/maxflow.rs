@@ -401,6 +401,23 @@ fn grid_matches_dinics() {
 }
 
 #[test]
+fn empty_and_unchanged_graphs() {
+    let mut g = MaxFlow::<f64>::default();
+    assert_eq!(g.maxflow(), 0.0);
+    assert_eq!(g.maxflow_reuse(), 0.0);
+    assert!(g.cut_edges().is_empty());
+    let a = g.add_node();
+    let b = g.add_node();
+    g.add_tweights(a, 2.0, 0.0);
+    g.add_tweights(b, 0.0, 3.0);
+    g.add_edge(a, b, 1.5, 0.0);
+    assert_eq!(g.maxflow_reuse(), 1.5);
+    // Nothing changed: the reused trees are already maximal.
+    assert_eq!(g.maxflow_reuse(), 1.5);
+    assert_eq!(g.maxflow(), 1.5);
+}
+
+#[test]
 fn two_node_example() {
     let mut g = MaxFlow::<i32>::new();
     let a = g.add_nodes(2);
