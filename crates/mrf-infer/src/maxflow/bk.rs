@@ -21,8 +21,8 @@ impl<C: Capacity> MaxFlow<C> {
     // links and orphans are `< num_nodes` (`add_edge` checks its ends in all builds);
     // arc ids stored in the lists (`first`, `next`) and in parent links are
     // `< arcs.len()`, which is even, so `a ^ 1` is in range too. Debug builds (the test
-    // profile included) check each access. Measured on the 512² grid benches: 6–8% of the
-    // solve time.
+    // profile included) check each access. Measured against the same code with checked
+    // indexing: 5–11% of the solve time on the 512² grid and 100k-node k-NN benches.
 
     #[inline(always)]
     fn node(&self, i: usize) -> &Node<C> {
