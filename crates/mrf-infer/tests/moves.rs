@@ -475,6 +475,37 @@ proptest! {
         prop_assert_eq!(&run(FlowCapacity::Int64), &f);
     }
 
+    /// Flow recycling is exact on integer costs: the recycled sweeps take the same moves as
+    /// fresh graphs, and one `Expansion` reused across different models, labellings and
+    /// budgets behaves like a fresh one each time.
+    #[test]
+    fn recycling_matches_fresh_graphs(mut a in spec_strategy(8), mut b in spec_strategy(8), start in any::<u64>()) {
+        a.integral = true;
+        b.integral = true;
+        b.sites = a.sites;
+        b.max_labels = a.max_labels;
+        let (ma, mb) = (build(&a), build(&b));
+        let params = MinimizeParams::default().max_sweeps(30).check().unwrap();
+        let fresh = |m: &PairwiseMrf, x: &[Label]| {
+            let mut step = Expansion::with_params(MoveParams::default().recycle_budget(0));
+            minimize(m, &mut step, Some(x), &params, &mut ())
+        };
+        let mut shared = Expansion::new(NonSubmodular::Truncate);
+        let xa = random_labels(&ma, start);
+        let xb = random_labels(&mb, start ^ 1);
+        for (m, x) in [(&ma, &xa), (&mb, &xb), (&ma, &xa), (&ma, &xb), (&mb, &xb)] {
+            if m.check_labels(x).is_err() {
+                continue;
+            }
+            let want = fresh(m, x).unwrap();
+            let got = minimize(m, &mut shared, Some(x), &params, &mut ()).unwrap();
+            prop_assert_eq!(&got, &want);
+        }
+        // A budget that keeps only some graphs.
+        let mut tight = Expansion::with_params(MoveParams::default().recycle_budget(1));
+        prop_assert_eq!(minimize(&ma, &mut tight, Some(&xa), &params, &mut ()).unwrap(), fresh(&ma, &xa).unwrap());
+    }
+
     /// BVZ 2001, Thm. 6.1: with a metric `c`, non-negative weights and unaries, the
     /// expansion fixed point x̂ satisfies `E(x̂) ≤ E_data(x*) + 2c·E_smooth(x*) ≤ 2c·E(x*)`,
     /// `c = max_{a≠b} c(a,b) / min_{a≠b} c(a,b)` (1 for Potts, `min(L−1, T)` for truncated
