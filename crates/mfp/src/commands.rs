@@ -51,9 +51,15 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> CliError + '_ {
 
 /// Writes `bytes` to `path` atomically: a temporary file in the same folder, then a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CliError> {
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     fs::create_dir_all(dir).map_err(io_err(dir))?;
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
     let mut f = fs::File::create(&tmp).map_err(io_err(&tmp))?;
     f.write_all(bytes).map_err(io_err(&tmp))?;
@@ -270,7 +276,13 @@ where
     if components {
         Ok(mrf_infer::minimize_components(mrf, make, None, params)?)
     } else {
-        Ok(mrf_infer::minimize(mrf, &mut make(), None, params, &mut ())?)
+        Ok(mrf_infer::minimize(
+            mrf,
+            &mut make(),
+            None,
+            params,
+            &mut (),
+        )?)
     }
 }
 
@@ -332,15 +344,31 @@ fn flow_to_dimacs(inst: &instances::FlowInstance) -> DimacsProblem {
     let mut arcs = Vec::with_capacity(2 * inst.nodes + 2 * inst.edges.len());
     for (p, &(cs, ct)) in inst.terminals.iter().enumerate() {
         if cs > 0.0 {
-            arcs.push(mrf_infer::DimacsArc { from: s, to: p as u32, capacity: cs });
+            arcs.push(mrf_infer::DimacsArc {
+                from: s,
+                to: p as u32,
+                capacity: cs,
+            });
         }
         if ct > 0.0 {
-            arcs.push(mrf_infer::DimacsArc { from: p as u32, to: t, capacity: ct });
+            arcs.push(mrf_infer::DimacsArc {
+                from: p as u32,
+                to: t,
+                capacity: ct,
+            });
         }
     }
     for &(i, j, c, r) in &inst.edges {
-        arcs.push(mrf_infer::DimacsArc { from: i, to: j, capacity: c });
-        arcs.push(mrf_infer::DimacsArc { from: j, to: i, capacity: r });
+        arcs.push(mrf_infer::DimacsArc {
+            from: i,
+            to: j,
+            capacity: c,
+        });
+        arcs.push(mrf_infer::DimacsArc {
+            from: j,
+            to: i,
+            capacity: r,
+        });
     }
     DimacsProblem {
         nodes: inst.nodes + 2,
@@ -359,7 +387,7 @@ pub fn generate(suite: Suite, out: &Path, quick: bool) -> Result<Value, CliError
     let mut optimality = Vec::new();
     let mut add_flow = |name: &str, inst: instances::FlowInstance| -> Result<(), CliError> {
         let file = format!("{name}.max");
-        mrf_infer::write_dimacs(&out.join(&file), &flow_to_dimacs(&inst))?;
+        mrf_infer::write_dimacs(out.join(&file), &flow_to_dimacs(&inst))?;
         flows.push(json!({"name": name, "file": file}));
         Ok(())
     };
@@ -367,24 +395,46 @@ pub fn generate(suite: Suite, out: &Path, quick: bool) -> Result<Value, CliError
         Suite::Peers => {
             let sides: &[usize] = if quick { &[512] } else { &[512, 1024] };
             for &side in sides {
-                add_flow(&format!("grid{side}_potts_int"), instances::grid_segmentation(side, GridWeights::Potts, true, 1))?;
-                add_flow(&format!("grid{side}_contrast_int"), instances::grid_segmentation(side, GridWeights::Contrast, true, 1))?;
-                add_flow(&format!("grid{side}_contrast_float"), instances::grid_segmentation(side, GridWeights::Contrast, false, 1))?;
+                add_flow(
+                    &format!("grid{side}_potts_int"),
+                    instances::grid_segmentation(side, GridWeights::Potts, true, 1),
+                )?;
+                add_flow(
+                    &format!("grid{side}_contrast_int"),
+                    instances::grid_segmentation(side, GridWeights::Contrast, true, 1),
+                )?;
+                add_flow(
+                    &format!("grid{side}_contrast_float"),
+                    instances::grid_segmentation(side, GridWeights::Contrast, false, 1),
+                )?;
             }
-            add_flow("knn100k_2d_float", instances::knn_segmentation(100_000, 2, 6, false, 2)?)?;
-            add_flow("knn100k_6d_float", instances::knn_segmentation(100_000, 6, 6, false, 3)?)?;
+            add_flow(
+                "knn100k_2d_float",
+                instances::knn_segmentation(100_000, 2, 6, false, 2)?,
+            )?;
+            add_flow(
+                "knn100k_6d_float",
+                instances::knn_segmentation(100_000, 6, 6, false, 3)?,
+            )?;
         }
         Suite::Examples => {
-            add_flow("grid64_contrast_int", instances::grid_segmentation(64, GridWeights::Contrast, true, 1))?;
+            add_flow(
+                "grid64_contrast_int",
+                instances::grid_segmentation(64, GridWeights::Contrast, true, 1),
+            )?;
         }
     }
-    let add_model = |list: &mut Vec<Value>, name: &str, mrf: PairwiseMrf, uai: bool| -> Result<(), CliError> {
+    let add_model = |list: &mut Vec<Value>,
+                     name: &str,
+                     mrf: PairwiseMrf,
+                     uai: bool|
+     -> Result<(), CliError> {
         let file = format!("{name}.mrf");
-        mrf_infer::write_mrf(&out.join(&file), &mrf)?;
+        mrf_infer::write_mrf(out.join(&file), &mrf)?;
         let mut entry = json!({"name": name, "file": file, "sites": mrf.num_sites(), "labels": mrf.max_labels()});
         if uai {
             let u = format!("{name}.uai");
-            mrf_infer::write_uai(&out.join(&u), &mrf)?;
+            mrf_infer::write_uai(out.join(&u), &mrf)?;
             entry["uai"] = json!(u);
         }
         list.push(entry);
@@ -394,22 +444,57 @@ pub fn generate(suite: Suite, out: &Path, quick: bool) -> Result<Value, CliError
         Suite::Peers => {
             let label_sets: &[u32] = if quick { &[16] } else { &[16, 64] };
             for &l in label_sets {
-                add_model(&mut models, &format!("denoise256_L{l}_potts"), instances::denoise(256, l, LabelCost::Potts, 4)?, false)?;
-                add_model(&mut models, &format!("denoise256_L{l}_trunclin"), instances::denoise(256, l, LabelCost::TruncatedLinear, 4)?, false)?;
+                add_model(
+                    &mut models,
+                    &format!("denoise256_L{l}_potts"),
+                    instances::denoise(256, l, LabelCost::Potts, 4)?,
+                    false,
+                )?;
+                add_model(
+                    &mut models,
+                    &format!("denoise256_L{l}_trunclin"),
+                    instances::denoise(256, l, LabelCost::TruncatedLinear, 4)?,
+                    false,
+                )?;
             }
-            add_model(&mut models, "stereo_half_L32", instances::stereo(225, 187, 32, 5)?, false)?;
-            add_model(&mut models, "knn10k_L16", instances::knn_labels(10_000, 16, 8, 6)?, false)?;
+            add_model(
+                &mut models,
+                "stereo_half_L32",
+                instances::stereo(225, 187, 32, 5)?,
+                false,
+            )?;
+            add_model(
+                &mut models,
+                "knn10k_L16",
+                instances::knn_labels(10_000, 16, 8, 6)?,
+                false,
+            )?;
             for (name, cost) in [
                 ("grid20_potts_L5", LabelCost::Potts),
                 ("grid20_trunclin_L5", LabelCost::TruncatedLinear),
                 ("grid20_truncquad_L5", LabelCost::TruncatedQuadratic),
             ] {
-                add_model(&mut optimality, name, instances::denoise(20, 5, cost, 7)?, true)?;
+                add_model(
+                    &mut optimality,
+                    name,
+                    instances::denoise(20, 5, cost, 7)?,
+                    true,
+                )?;
             }
         }
         Suite::Examples => {
-            add_model(&mut models, "denoise32_L8_trunclin", instances::denoise(32, 8, LabelCost::TruncatedLinear, 1)?, true)?;
-            add_model(&mut models, "denoise32_L8_truncquad", instances::denoise(32, 8, LabelCost::TruncatedQuadratic, 1)?, true)?;
+            add_model(
+                &mut models,
+                "denoise32_L8_trunclin",
+                instances::denoise(32, 8, LabelCost::TruncatedLinear, 1)?,
+                true,
+            )?;
+            add_model(
+                &mut models,
+                "denoise32_L8_truncquad",
+                instances::denoise(32, 8, LabelCost::TruncatedQuadratic, 1)?,
+                true,
+            )?;
         }
     }
     let index = json!({"maxflow": flows, "expansion": models, "optimality": optimality});
@@ -438,10 +523,16 @@ pub fn demo(out: &Path, side: usize, labels: u32, seed: u64) -> Result<Value, Cl
     let observed: Vec<u32> = (0..mrf.num_sites())
         .map(|p| {
             let u = mrf.unary(p);
-            (0..u.len()).min_by(|&a, &b| u[a].total_cmp(&u[b])).unwrap_or(0) as u32
+            (0..u.len())
+                .min_by(|&a, &b| u[a].total_cmp(&u[b]))
+                .unwrap_or(0) as u32
         })
         .collect();
-    write_pgm(&out.join("observed.pgm"), side, observed.iter().map(|&a| a as f64 * step))?;
+    write_pgm(
+        &out.join("observed.pgm"),
+        side,
+        observed.iter().map(|&a| a as f64 * step),
+    )?;
     let mut results = Vec::new();
     for algo in [Algo::Expansion, Algo::Swap, Algo::Icm] {
         let opts = InferOptions {
@@ -459,8 +550,14 @@ pub fn demo(out: &Path, side: usize, labels: u32, seed: u64) -> Result<Value, Cl
         let s = solve_model(&mrf, &opts)?;
         let seconds = t.elapsed().as_secs_f64();
         let name = format!("{algo:?}").to_lowercase();
-        write_pgm(&out.join(format!("{name}.pgm")), side, s.labels.iter().map(|&a| a as f64 * step))?;
-        results.push(json!({"algo": name, "energy": s.energy, "seconds": seconds, "sweeps": s.sweeps}));
+        write_pgm(
+            &out.join(format!("{name}.pgm")),
+            side,
+            s.labels.iter().map(|&a| a as f64 * step),
+        )?;
+        results.push(
+            json!({"algo": name, "energy": s.energy, "seconds": seconds, "sweeps": s.sweeps}),
+        );
     }
     let value = json!({
         "model": {"sites": mrf.num_sites(), "labels": labels, "edges": mrf.edges().len(),
@@ -469,7 +566,12 @@ pub fn demo(out: &Path, side: usize, labels: u32, seed: u64) -> Result<Value, Cl
         "results": results,
         "out": out.display().to_string(),
     });
-    write_atomic(&out.join("metrics.json"), serde_json::to_string_pretty(&value).unwrap_or_default().as_bytes())?;
+    write_atomic(
+        &out.join("metrics.json"),
+        serde_json::to_string_pretty(&value)
+            .unwrap_or_default()
+            .as_bytes(),
+    )?;
     Ok(value)
 }
 

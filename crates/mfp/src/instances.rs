@@ -194,7 +194,12 @@ pub fn knn_segmentation(
         })
         .collect();
     let edges = knn_pairs(&points, dim, k)?;
-    Ok(segmentation_from(&image, &edges, GridWeights::Contrast, integral))
+    Ok(segmentation_from(
+        &image,
+        &edges,
+        GridWeights::Contrast,
+        integral,
+    ))
 }
 
 /// Pairwise cost family of a generated multi-label instance.
@@ -221,10 +226,19 @@ fn cost_of(kind: LabelCost, lambda: f64, truncation: f64) -> PairwiseCost {
 /// pairwise `λ·[a≠b]` with λ = 40 (Potts), `λ·min(|a−b|, T)` with λ = 10 and T = L/4
 /// (truncated linear), or `λ·min((a−b)², T)` with λ = 2 and T = (L/4)² (truncated
 /// quadratic), all edge weights 1. Integer costs, so integer-capacity solvers are exact.
-pub fn denoise(side: usize, labels: u32, cost: LabelCost, seed: u64) -> Result<PairwiseMrf, InferError> {
+pub fn denoise(
+    side: usize,
+    labels: u32,
+    cost: LabelCost,
+    seed: u64,
+) -> Result<PairwiseMrf, InferError> {
     let step = 255.0 / (labels.max(2) - 1) as f64;
     let levels: Vec<f64> = (0..labels).map(|a| a as f64 * step).collect();
-    let scene: Vec<f64> = levels.iter().step_by((labels as usize / 6).max(1)).copied().collect();
+    let scene: Vec<f64> = levels
+        .iter()
+        .step_by((labels as usize / 6).max(1))
+        .copied()
+        .collect();
     let (image, _) = synthetic_image(side, side, &scene, 30.0, seed);
     let mut unary = Vec::with_capacity(side * side * labels as usize);
     for &v in &image {
@@ -249,7 +263,12 @@ pub fn denoise(side: usize, labels: u32, cost: LabelCost, seed: u64) -> Result<P
 /// R(x−d,y)|, 30)` (pixels whose match falls outside the right view pay 30); pairwise: Potts
 /// with contrast-sensitive integer weights, 20 where the left image is smooth (|ΔI| < 8) and
 /// 10 across intensity edges (the classic stereo setting of Boykov, Veksler & Zabih).
-pub fn stereo(width: usize, height: usize, labels: u32, seed: u64) -> Result<PairwiseMrf, InferError> {
+pub fn stereo(
+    width: usize,
+    height: usize,
+    labels: u32,
+    seed: u64,
+) -> Result<PairwiseMrf, InferError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let texture: Vec<f64> = (0..(width + labels as usize) * height)
         .map(|_| rng.random_range(0.0..255.0f64))
@@ -258,8 +277,14 @@ pub fn stereo(width: usize, height: usize, labels: u32, seed: u64) -> Result<Pai
     let mut disparity = vec![2u32.min(labels - 1); width * height];
     for _ in 0..6 {
         let d = rng.random_range(3.min(labels - 1)..labels);
-        let (w, h) = (rng.random_range(width / 8..width / 3), rng.random_range(height / 8..height / 3));
-        let (x0, y0) = (rng.random_range(0..width - w), rng.random_range(0..height - h));
+        let (w, h) = (
+            rng.random_range(width / 8..width / 3),
+            rng.random_range(height / 8..height / 3),
+        );
+        let (x0, y0) = (
+            rng.random_range(0..width - w),
+            rng.random_range(0..height - h),
+        );
         for y in y0..y0 + h {
             for x in x0..x0 + w {
                 disparity[y * width + x] = disparity[y * width + x].max(d);
@@ -295,7 +320,10 @@ pub fn stereo(width: usize, height: usize, labels: u32, seed: u64) -> Result<Pai
         for x in 0..width {
             for d in 0..labels as usize {
                 unary.push(if x >= d {
-                    (left[y * width + x] - right[y * width + x - d]).abs().min(30.0).round()
+                    (left[y * width + x] - right[y * width + x - d])
+                        .abs()
+                        .min(30.0)
+                        .round()
                 } else {
                     30.0
                 });
@@ -305,11 +333,21 @@ pub fn stereo(width: usize, height: usize, labels: u32, seed: u64) -> Result<Pai
     let edges = grid_edges(width, height)
         .into_iter()
         .map(|(p, q)| {
-            let w = if (left[p as usize] - left[q as usize]).abs() < 8.0 { 20.0 } else { 10.0 };
+            let w = if (left[p as usize] - left[q as usize]).abs() < 8.0 {
+                20.0
+            } else {
+                10.0
+            };
             Edge::new(p, q, w)
         })
         .collect();
-    PairwiseMrf::uniform(width * height, labels, unary, edges, PairwiseCost::Potts { lambda: 1.0 })
+    PairwiseMrf::uniform(
+        width * height,
+        labels,
+        unary,
+        edges,
+        PairwiseCost::Potts { lambda: 1.0 },
+    )
 }
 
 /// Labelling of `n` random points in the unit square on their symmetric k-NN graph: a smooth
@@ -321,15 +359,26 @@ pub fn knn_labels(n: usize, labels: u32, k: usize, seed: u64) -> Result<Pairwise
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x51_7cc1_b727_220a);
     let mut unary = Vec::with_capacity(n * labels as usize);
     for i in 0..n {
-        let truth = (((points[2 * i] + points[2 * i + 1]) / 2.0 * labels as f64) as u32).min(labels - 1);
-        let obs = if rng.random_bool(0.3) { rng.random_range(0..labels) } else { truth };
+        let truth =
+            (((points[2 * i] + points[2 * i + 1]) / 2.0 * labels as f64) as u32).min(labels - 1);
+        let obs = if rng.random_bool(0.3) {
+            rng.random_range(0..labels)
+        } else {
+            truth
+        };
         unary.extend((0..labels).map(|a| (a.abs_diff(obs).min(4) * 10) as f64));
     }
     let edges = knn_pairs(&points, 2, k)?
         .into_iter()
         .map(|(i, j)| Edge::new(i, j, 1.0))
         .collect();
-    PairwiseMrf::uniform(n, labels, unary, edges, PairwiseCost::Potts { lambda: 15.0 })
+    PairwiseMrf::uniform(
+        n,
+        labels,
+        unary,
+        edges,
+        PairwiseCost::Potts { lambda: 15.0 },
+    )
 }
 
 #[cfg(test)]
@@ -346,7 +395,9 @@ mod tests {
                 let mut d: Vec<(f64, usize)> = (0..n)
                     .filter(|&j| j != i)
                     .map(|j| {
-                        let s: f64 = (0..dim).map(|c| (pts[i * dim + c] - pts[j * dim + c]).powi(2)).sum();
+                        let s: f64 = (0..dim)
+                            .map(|c| (pts[i * dim + c] - pts[j * dim + c]).powi(2))
+                            .sum();
                         (s, j)
                     })
                     .collect();
@@ -367,7 +418,11 @@ mod tests {
         let b = grid_segmentation(32, GridWeights::Contrast, true, 3);
         assert_eq!(a, b);
         assert_eq!(a.edges.len(), 2 * 32 * 31);
-        assert!(a.terminals.iter().all(|t| t.0 >= 0.0 && t.1 >= 0.0 && t.0.fract() == 0.0));
+        assert!(
+            a.terminals
+                .iter()
+                .all(|t| t.0 >= 0.0 && t.1 >= 0.0 && t.0.fract() == 0.0)
+        );
         let m = denoise(16, 8, LabelCost::TruncatedLinear, 1).unwrap();
         assert_eq!(m.num_sites(), 256);
         let s = stereo(40, 30, 8, 2).unwrap();

@@ -8,3 +8,8 @@
 
 pub mod commands;
 pub mod instances;
+
+/// The README's code blocks run as doctests, so its library example cannot rot.
+#[doc = include_str!("../../../README.md")]
+#[cfg(doctest)]
+pub struct ReadmeDoctests;

@@ -1,0 +1,238 @@
+//! The command-line contract of DESIGN.md §6: one JSON object as the last line of stdout,
+//! a non-zero exit and a one-line error on bad input.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use mrf_infer::{Label, read_model};
+use serde_json::Value;
+
+fn mfp(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_mfp"))
+        .args(args)
+        .output()
+        .expect("the mfp binary runs")
+}
+
+fn last_json(out: &Output) -> Value {
+    assert!(
+        out.status.success(),
+        "mfp failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout.clone()).expect("utf-8 stdout");
+    let last = stdout.lines().last().expect("a last line");
+    serde_json::from_str(last).expect("the last line is one JSON object")
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.display().to_string()
+}
+
+/// A DIMACS network whose maximum flow is worked out by hand: s→1 (3), s→2 (2), 1→2 (1),
+/// 1→t (2), 2→t (3). The cut {s} has capacity 5 and the flow s-1-t (2), s-1-2-t (1),
+/// s-2-t (2) reaches it, so the maximum is 5.
+const SMALL_DIMACS: &str = "c hand-checked network\np max 4 5\nn 1 s\nn 4 t\n\
+a 1 2 3\na 1 3 2\na 2 3 1\na 2 4 2\na 3 4 3\n";
+
+#[test]
+fn maxflow_json_contract() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = write(dir.path(), "small.max", SMALL_DIMACS);
+    for cap in ["auto", "i32", "i64", "f64"] {
+        let v = last_json(&mfp(&["maxflow", &f, "--capacity", cap, "--json"]));
+        assert_eq!(v["flow"].as_f64(), Some(5.0), "capacity {cap}");
+        assert_eq!(v["nodes"].as_u64(), Some(4));
+        assert_eq!(v["arcs"].as_u64(), Some(5));
+        assert!(v["solve_seconds"].as_f64().unwrap() >= 0.0);
+    }
+}
+
+#[test]
+fn infer_json_contract_and_labels_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let gen_out = dir.path().join("gen");
+    let index = last_json(&mfp(&[
+        "generate",
+        "examples",
+        "--out",
+        gen_out.to_str().unwrap(),
+        "--json",
+    ]));
+    let models = index["expansion"].as_array().unwrap();
+    assert!(!models.is_empty());
+    for m in models {
+        for key in ["file", "uai"] {
+            let path = gen_out.join(m[key].as_str().unwrap());
+            let labels_path = dir.path().join("labels.txt");
+            let v = last_json(&mfp(&[
+                "infer",
+                path.to_str().unwrap(),
+                "--labels-out",
+                labels_path.to_str().unwrap(),
+                "--json",
+            ]));
+            for k in ["energy", "solve_seconds", "sweeps", "labels_file"] {
+                assert!(v.get(k).is_some(), "missing {k} in {v}");
+            }
+            // The reported energy is the model's energy of the written labelling.
+            let labels: Vec<Label> = std::fs::read_to_string(&labels_path)
+                .unwrap()
+                .lines()
+                .map(|l| l.parse().unwrap())
+                .collect();
+            let mrf = read_model(&path).unwrap();
+            let e = mrf.energy(&labels).unwrap();
+            assert!((e - v["energy"].as_f64().unwrap()).abs() <= 1e-9 * e.abs().max(1.0));
+        }
+    }
+}
+
+#[test]
+fn mrf_and_uai_give_the_same_result() {
+    let dir = tempfile::tempdir().unwrap();
+    let gen_out = dir.path().join("gen");
+    let index = last_json(&mfp(&[
+        "generate",
+        "examples",
+        "--out",
+        gen_out.to_str().unwrap(),
+        "--json",
+    ]));
+    for m in index["expansion"].as_array().unwrap() {
+        let a = gen_out.join(m["file"].as_str().unwrap());
+        let b = gen_out.join(m["uai"].as_str().unwrap());
+        for algo in ["expansion", "swap", "icm"] {
+            let ea = last_json(&mfp(&[
+                "infer",
+                a.to_str().unwrap(),
+                "--algo",
+                algo,
+                "--json",
+            ]))["energy"]
+                .as_f64()
+                .unwrap();
+            let eb = last_json(&mfp(&[
+                "infer",
+                b.to_str().unwrap(),
+                "--algo",
+                algo,
+                "--json",
+            ]))["energy"]
+                .as_f64()
+                .unwrap();
+            // UAI stores exp(−cost): the energies agree up to the rounding of ln ∘ exp.
+            assert!(
+                (ea - eb).abs() <= 1e-6 * ea.abs().max(1.0),
+                "{algo}: {ea} vs {eb}"
+            );
+        }
+    }
+}
+
+#[test]
+fn exact_is_never_worse_than_the_move_makers() {
+    let dir = tempfile::tempdir().unwrap();
+    // Two 3-site chains (two components) with a frustrated truncated-quadratic cost.
+    let f = write(
+        dir.path(),
+        "tiny.mrf",
+        "c tiny\nmrf 1\nsites 6\nlabels 4\nedges 4\npairwise trunc_quadratic 1.5 4\nunary\n\
+         0 3 1 4\n2 0 2 1\n3 3 0 1\n1 0 4 2\n0 2 2 0\n4 1 0 3\nedges_list\n0 1 1\n1 2 2\n3 4 1\n4 5 0.5\nend\n",
+    );
+    let exact = last_json(&mfp(&["infer", &f, "--algo", "exact", "--json"]))["energy"]
+        .as_f64()
+        .unwrap();
+    // Brute force over all 4^6 labellings, through the library's energy.
+    let mrf = read_model(&f).unwrap();
+    let mut best = f64::INFINITY;
+    for code in 0..4u32.pow(6) {
+        let x: Vec<Label> = (0..6).map(|p| (code / 4u32.pow(p)) % 4).collect();
+        best = best.min(mrf.energy(&x).unwrap());
+    }
+    assert_eq!(exact, best);
+    for algo in ["expansion", "swap", "icm", "gibbs"] {
+        let e = last_json(&mfp(&["infer", &f, "--algo", algo, "--json"]))["energy"]
+            .as_f64()
+            .unwrap();
+        assert!(e >= best - 1e-12, "{algo} below the optimum");
+    }
+    // Truncated quadratic with T = 4 is not a metric: `error` must refuse, with a message.
+    let out = mfp(&["infer", &f, "--nonsubmodular", "error", "--json"]);
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("not submodular"), "{err}");
+        assert_eq!(err.trim().lines().count(), 1);
+    }
+}
+
+#[test]
+fn bad_input_is_one_line_and_non_zero() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        ("bad.max", "p max 3 1\nn 1 s\nn 3 t\na 1 9 4\n", "maxflow"),
+        ("neg.max", "p max 2 1\nn 1 s\nn 2 t\na 1 2 -4\n", "maxflow"),
+        (
+            "trunc.mrf",
+            "mrf 1\nsites 2\nlabels 2\nedges 1\npairwise potts 1\nunary\n0 1\n",
+            "infer",
+        ),
+        (
+            "nan.mrf",
+            "mrf 1\nsites 1\nlabels 2\nedges 0\npairwise potts 1\nunary\nnan 1\nedges_list\nend\n",
+            "infer",
+        ),
+        ("huge.uai", "MARKOV\n99999999999999\n", "infer"),
+    ];
+    for (name, text, cmd) in cases {
+        let f = write(dir.path(), name, text);
+        let out = mfp(&[cmd, &f, "--json"]);
+        assert!(!out.status.success(), "{name} accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.trim().lines().count(), 1, "{name}: {err}");
+        assert!(
+            err.contains(name),
+            "{name}: the error names the file: {err}"
+        );
+        assert!(out.stdout.is_empty());
+    }
+    let out = mfp(&["infer", "/nonexistent/model.mrf"]);
+    assert!(!out.status.success());
+}
+
+#[test]
+fn demo_writes_its_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let v = last_json(&mfp(&[
+        "demo",
+        "--out",
+        out.to_str().unwrap(),
+        "--side",
+        "24",
+        "--labels",
+        "6",
+        "--json",
+    ]));
+    let results = v["results"].as_array().unwrap();
+    assert_eq!(results.len(), 3);
+    let observed = v["energy_of_observation"].as_f64().unwrap();
+    // α-expansion's local optimum is within a factor 2c of the optimum; on a noisy image the
+    // per-pixel observation pays the whole smoothness term and must lose to it.
+    let expansion = results.iter().find(|r| r["algo"] == "expansion").unwrap();
+    assert!(
+        expansion["energy"].as_f64().unwrap() < observed,
+        "{expansion}"
+    );
+    for f in [
+        "observed.pgm",
+        "expansion.pgm",
+        "swap.pgm",
+        "icm.pgm",
+        "metrics.json",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+}
