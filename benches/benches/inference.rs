@@ -6,7 +6,9 @@
 //!   truncated linear (λ = 10, T = L/4), and 64 labels under truncated linear;
 //! - a 10 000-node random geometric graph (symmetric 8-NN of uniform points in the unit
 //!   square) with 16 labels: a smooth label field `⌊L (x + y) / 2⌋` observed with 30 % of
-//!   labels replaced at random, unary `10·min(|a − a_obs|, 4)`, Potts λ = 15;
+//!   labels replaced at random, unary `10·min(|a − a_obs|, 4)`, Potts λ = 15; and the same
+//!   points on their mutual 3-NN graph, which falls apart into many components, solved whole
+//!   and component by component in parallel (`minimize_components`);
 //! - α-β swap on the 16-label Potts image.
 //!
 //! Each iteration runs the whole minimisation from all-zero labels to convergence.
@@ -14,7 +16,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use mrf_graph::{KnnGraphParams, Points, WeightFn};
+use mrf_graph::{KnnGraphParams, KnnMode, Points, WeightFn};
 use mrf_infer::{
     Edge, Expansion, MinimizeParams, NonSubmodular, PairwiseCost, PairwiseMrf, Swap, minimize,
     minimize_components,
@@ -94,7 +96,7 @@ fn denoise(side: usize, labels: u32, cost: PairwiseCost, seed: u64) -> PairwiseM
     PairwiseMrf::uniform(side * side, labels, unary, edges, cost).expect("valid denoising model")
 }
 
-fn knn_labels(n: usize, labels: u32, k: usize, seed: u64) -> PairwiseMrf {
+fn knn_labels(n: usize, labels: u32, k: usize, mode: KnnMode, seed: u64) -> PairwiseMrf {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let points: Vec<f64> = (0..2 * n).map(|_| rng.random::<f64>()).collect();
     let mut unary = Vec::with_capacity(n * labels as usize);
@@ -109,6 +111,7 @@ fn knn_labels(n: usize, labels: u32, k: usize, seed: u64) -> PairwiseMrf {
         unary.extend((0..labels).map(|a| (a.abs_diff(obs).min(4) * 10) as f64));
     }
     let graph = KnnGraphParams::new(k)
+        .mode(mode)
         .weight(WeightFn::Unit)
         .check()
         .and_then(|p| p.build_euclidean(Points::new(&points, 2)?))
@@ -157,7 +160,10 @@ fn bench_expansion(c: &mut Criterion) {
                 1,
             ),
         ),
-        ("knn_10k_L16_potts", knn_labels(10_000, 16, 8, 3)),
+        (
+            "knn_10k_L16_potts",
+            knn_labels(10_000, 16, 8, KnnMode::Symmetric, 3),
+        ),
     ];
     for (name, mrf) in &cases {
         group.bench_function(*name, |b| {
@@ -167,12 +173,25 @@ fn bench_expansion(c: &mut Criterion) {
             })
         });
     }
-    let (_, knn) = &cases[3];
-    group.bench_function("knn_10k_L16_potts_components", |b| {
+    // Mutual 3-NN splits the points into many components: the whole model sequentially
+    // against its components in parallel.
+    let split = knn_labels(10_000, 16, 3, KnnMode::Mutual, 3);
+    group.bench_function("knn_10k_L16_mutual3_whole", |b| {
+        b.iter(|| {
+            let mut step = Expansion::new(NonSubmodular::Error);
+            black_box(minimize(&split, &mut step, None, &params, &mut ()).expect("metric"))
+        })
+    });
+    group.bench_function("knn_10k_L16_mutual3_components", |b| {
         b.iter(|| {
             black_box(
-                minimize_components(knn, || Expansion::new(NonSubmodular::Error), None, &params)
-                    .expect("metric"),
+                minimize_components(
+                    &split,
+                    || Expansion::new(NonSubmodular::Error),
+                    None,
+                    &params,
+                )
+                .expect("metric"),
             )
         })
     });

@@ -1580,6 +1580,7 @@ impl MoveStep for Expansion {
     }
 
     fn sweep(&mut self, mrf: &PairwiseMrf, labels: &mut [Label], order: &[Label]) -> Result<()> {
+        mrf.check_labels(labels)?;
         if self.params.recycle_budget == 0 {
             let capacity = choose_capacity(mrf, self.params.capacity);
             for &alpha in order {

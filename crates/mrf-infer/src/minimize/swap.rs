@@ -147,6 +147,7 @@ impl MoveStep for Swap {
     }
 
     fn sweep(&mut self, mrf: &PairwiseMrf, labels: &mut [Label], order: &[Label]) -> Result<()> {
+        mrf.check_labels(labels)?;
         let capacity = choose_capacity(mrf, self.params.capacity);
         self.fill_buckets(mrf, labels);
         let max = mrf.max_labels();
