@@ -9,13 +9,15 @@
 //! - re-solving with [`MaxFlow::maxflow_reuse`] after changing 1% of the terminal weights.
 //!
 //! Set `MFP_BENCH_LARGE=1` to add the 1024² grids (sample size 10).
+//!
+//! Each routine returns its graph so that freeing it (megabytes that the allocator unmaps)
+//! falls outside the timed span, which covers the `maxflow()` call alone, as the peer's does.
 
 use std::hint::black_box;
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use mrf_infer::{Capacity, MaxFlow};
 
-// -- instances --
 /// Seeded instance generators.
 mod instances {
     use mrf_infer::{Capacity, MaxFlow, NodeId};
@@ -283,7 +285,6 @@ mod instances {
             .collect()
     }
 }
-// -- end instances --
 
 use instances::Problem;
 
@@ -312,7 +313,10 @@ fn bench_solve<C: Capacity>(
     g.bench_function(name, |b| {
         b.iter_batched(
             || problem.build::<C>(scale),
-            |mut graph| black_box(graph.maxflow()),
+            |mut graph| {
+                black_box(graph.maxflow());
+                graph
+            },
             BatchSize::LargeInput,
         )
     });
@@ -344,7 +348,10 @@ fn bench_reuse<C: Capacity>(
                 apply(&mut graph);
                 graph
             },
-            |mut graph| black_box(graph.maxflow_reuse()),
+            |mut graph| {
+                black_box(graph.maxflow_reuse());
+                graph
+            },
             BatchSize::LargeInput,
         )
     });
@@ -355,7 +362,10 @@ fn bench_reuse<C: Capacity>(
                 apply(&mut graph);
                 graph
             },
-            |mut graph| black_box(graph.maxflow()),
+            |mut graph| {
+                black_box(graph.maxflow());
+                graph
+            },
             BatchSize::LargeInput,
         )
     });
