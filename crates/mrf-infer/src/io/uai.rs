@@ -70,7 +70,8 @@ pub enum ZeroCost {
     Auto,
     /// Every zero entry costs this value (finite and positive). Whether it dominates the
     /// finite costs as [`ZeroCost::Auto`] guarantees is the caller's choice; `1e9` does for
-    /// any model with fewer than about 10⁶ factors whose costs span less than 10³ each.
+    /// any model of fewer than 10⁵ factors whose finite costs lie within ±10³
+    /// (`10³ + 10⁵ · 2·10³ < 10⁹`).
     Fixed(f64),
 }
 
