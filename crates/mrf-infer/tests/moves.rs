@@ -501,6 +501,21 @@ proptest! {
             let got = minimize(m, &mut shared, Some(x), &params, &mut ()).unwrap();
             prop_assert_eq!(&got, &want);
         }
+        // Under `Error`, the same move fails (moves before it are the same).
+        let strict = |budget| {
+            let mut step = Expansion::with_params(
+                MoveParams::default().non_submodular(NonSubmodular::Error).recycle_budget(budget),
+            );
+            minimize(&mb, &mut step, Some(&xb), &params, &mut ())
+        };
+        match (strict(0), strict(1 << 30)) {
+            (Ok(x), Ok(y)) => prop_assert_eq!(x, y),
+            (
+                Err(InferError::NotSubmodular { label: l0, kind: k0, .. }),
+                Err(InferError::NotSubmodular { label: l1, kind: k1, .. }),
+            ) => prop_assert_eq!((l0, k0), (l1, k1)),
+            (x, y) => return Err(TestCaseError::fail(format!("fresh {x:?} vs recycled {y:?}"))),
+        }
         // A budget that keeps only some graphs.
         let mut tight = Expansion::with_params(MoveParams::default().recycle_budget(1));
         prop_assert_eq!(minimize(&ma, &mut tight, Some(&xa), &params, &mut ()).unwrap(), fresh(&ma, &xa).unwrap());

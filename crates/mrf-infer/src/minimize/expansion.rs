@@ -50,9 +50,11 @@
 //! true energy change of every proposed move from the model and applies the move only if it
 //! strictly lowers the energy, which makes the guarantee hold whatever rounding does.
 //!
-//! Under [`NonSubmodular::Error`] the first edge (in edge order) with
-//! `K < −ε·(|A| + |B| + |C| + |D|)` ([`SUBMODULARITY_TOLERANCE`] = ε) ends the move with
-//! [`InferError::NotSubmodular`], leaving the labelling as it was. Violations within the
+//! Under [`NonSubmodular::Error`] an edge with `K < −ε·(|A| + |B| + |C| + |D|)`
+//! ([`SUBMODULARITY_TOLERANCE`] = ε) ends the move with [`InferError::NotSubmodular`],
+//! leaving the labelling as it was: a move fails exactly when it is not submodular, naming
+//! the first such edge in edge order for a fresh graph (a recycled graph names the first one
+//! it re-examines). Violations within the
 //! tolerance are rounding in metric costs (`λ + 2λ` is not always `3λ` in floating point) and
 //! are truncated as above. Edges are tested one by one, so two parallel edges that are only
 //! submodular together are reported.
@@ -346,6 +348,22 @@ fn integrality(mrf: &PairwiseMrf) -> (bool, f64) {
         pair_total += edge.weight.abs() * cmax;
     }
     (integral, 2.0 * unary_total + 8.0 * pair_total)
+}
+
+/// Most edges a move graph takes: [`MaxFlow`] keeps arc ids below `2³¹ − 4`, two per edge.
+const MAX_MOVE_EDGES: usize = (1 << 30) - 3;
+
+/// A model whose move graphs do not fit [`MaxFlow`]'s `u32` arc ids is an error, not a panic.
+pub(super) fn check_size(mrf: &PairwiseMrf) -> Result<()> {
+    if mrf.edges().len() > MAX_MOVE_EDGES {
+        return Err(InferError::TooLarge {
+            reason: format!(
+                "{} edges; a move graph holds at most {MAX_MOVE_EDGES}",
+                mrf.edges().len()
+            ),
+        });
+    }
+    Ok(())
 }
 
 /// The capacity type for moves on `mrf` under the requested policy.
@@ -1569,6 +1587,7 @@ impl Expansion {
                 ),
             });
         }
+        check_size(mrf)?;
         let capacity = choose_capacity(mrf, self.params.capacity);
         expand_sparse(&mut self.engine, &self.params, mrf, labels, alpha, capacity)
     }
@@ -1581,6 +1600,7 @@ impl MoveStep for Expansion {
 
     fn sweep(&mut self, mrf: &PairwiseMrf, labels: &mut [Label], order: &[Label]) -> Result<()> {
         mrf.check_labels(labels)?;
+        check_size(mrf)?;
         if self.params.recycle_budget == 0 {
             let capacity = choose_capacity(mrf, self.params.capacity);
             for &alpha in order {

@@ -15,7 +15,7 @@
 use crate::error::{InferError, Result};
 use crate::model::{Label, PairwiseMrf};
 
-use super::expansion::{CapKind, EdgeScan, Engine, MoveSpec, choose_capacity};
+use super::expansion::{CapKind, EdgeScan, Engine, MoveSpec, check_size, choose_capacity};
 use super::{MoveParams, MoveReport, MoveStep, NonSubmodular};
 
 /// α-β swap: one sweep is one swap move per pair of labels, each unordered pair once, in the
@@ -68,6 +68,7 @@ impl Swap {
                 });
             }
         }
+        check_size(mrf)?;
         if alpha == beta {
             return Ok(MoveReport::default());
         }
@@ -148,6 +149,7 @@ impl MoveStep for Swap {
 
     fn sweep(&mut self, mrf: &PairwiseMrf, labels: &mut [Label], order: &[Label]) -> Result<()> {
         mrf.check_labels(labels)?;
+        check_size(mrf)?;
         let capacity = choose_capacity(mrf, self.params.capacity);
         self.fill_buckets(mrf, labels);
         let max = mrf.max_labels();
