@@ -137,8 +137,11 @@ impl DimacsProblem {
     /// left as isolated nodes because the terminals of [`MaxFlow`] are implicit:
     /// - an arc `s → v` adds its capacity to `v`'s source terminal weight, `v → t` to its sink
     ///   terminal weight (both summed per node, then set by one `add_tweights` call);
-    /// - `u → v` between other nodes becomes `add_edge(u, v, cap, 0)`, parallel arcs as
-    ///   parallel edges;
+    /// - the arcs between two other nodes `u < v`, in either direction, become one edge
+    ///   `add_edge(u, v, Σ cap(u→v), Σ cap(v→u))` (parallel arcs add up), the edges ordered
+    ///   by the first arc of each pair in the file: a symmetric graph written as arc pairs then
+    ///   has half the arcs of a literal translation, as when it is built by `add_edge` with a
+    ///   reverse capacity (and as `scripts/compare_peers.py` builds it for PyMaxflow);
     /// - arcs into `s`, out of `t`, and self loops carry no flow in any maximum flow (flow
     ///   into `s` or out of `t` could be cancelled without changing the flow value), so they
     ///   are dropped;
@@ -155,26 +158,24 @@ impl DimacsProblem {
         let mut src = vec![0.0f64; self.nodes];
         let mut snk = vec![0.0f64; self.nodes];
         let mut direct = 0.0;
-        let mut inner = 0usize;
         for a in self.arcs.iter().filter(|a| carries_flow(a, s, t)) {
             match (a.from == s, a.to == t) {
                 (true, true) => direct += a.capacity,
                 (true, false) => src[a.to as usize] += a.capacity,
                 (false, true) => snk[a.from as usize] += a.capacity,
-                (false, false) => inner += 1,
+                (false, false) => {}
             }
         }
-        let mut g = MaxFlow::<C>::with_capacity(self.nodes, inner);
+        let edges = self.merged_edges();
+        let mut g = MaxFlow::<C>::with_capacity(self.nodes, edges.len());
         g.add_nodes(self.nodes);
         for v in 0..self.nodes {
             if src[v] != 0.0 || snk[v] != 0.0 {
                 g.add_tweights(v as u32, C::from_f64(src[v]), C::from_f64(snk[v]));
             }
         }
-        for a in self.arcs.iter().filter(|a| carries_flow(a, s, t)) {
-            if a.from != s && a.to != t {
-                g.add_edge(a.from, a.to, C::from_f64(a.capacity), C::ZERO);
-            }
+        for &(u, v, cap, rev) in &edges {
+            g.add_edge(u, v, C::from_f64(cap), C::from_f64(rev));
         }
         (g, direct)
     }
@@ -219,7 +220,50 @@ impl DimacsProblem {
             exact(&|| format!("sink capacity of node {v}"), snk[v])?;
         }
         exact(&|| "total source capacity".into(), total_src)?;
+        for (u, v, cap, rev) in self.merged_edges() {
+            exact(&|| format!("summed capacity of the arcs {u} → {v}"), cap)?;
+            exact(&|| format!("summed capacity of the arcs {v} → {u}"), rev)?;
+        }
         Ok(self.to_maxflow())
+    }
+
+    /// The arcs between non-terminal nodes, merged per unordered pair: `(u, v, Σ cap(u→v),
+    /// Σ cap(v→u))` with `u < v`, in the order of each pair's first arc.
+    fn merged_edges(&self) -> Vec<(u32, u32, f64, f64)> {
+        let (s, t) = (self.source, self.sink);
+        // (pair key, arc index), sorted by key then index: each pair's arcs become a run,
+        // summed in file order so that the sums are reproducible.
+        let mut keyed: Vec<(u64, u32)> = self
+            .arcs
+            .iter()
+            .enumerate()
+            .filter(|(_, a)| carries_flow(a, s, t) && a.from != s && a.to != t)
+            .map(|(k, a)| {
+                let (lo, hi) = (a.from.min(a.to) as u64, a.from.max(a.to) as u64);
+                ((lo << 32) | hi, k as u32)
+            })
+            .collect();
+        keyed.sort_unstable();
+        let mut edges: Vec<(u32, (u32, u32, f64, f64))> = Vec::new();
+        let mut run = 0;
+        while run < keyed.len() {
+            let key = keyed[run].0;
+            let (lo, hi) = ((key >> 32) as u32, key as u32);
+            let (mut cap, mut rev) = (0.0, 0.0);
+            let first = keyed[run].1;
+            while run < keyed.len() && keyed[run].0 == key {
+                let a = &self.arcs[keyed[run].1 as usize];
+                if a.from == lo {
+                    cap += a.capacity;
+                } else {
+                    rev += a.capacity;
+                }
+                run += 1;
+            }
+            edges.push((first, (lo, hi, cap, rev)));
+        }
+        edges.sort_unstable_by_key(|e| e.0);
+        edges.into_iter().map(|e| e.1).collect()
     }
 }
 
