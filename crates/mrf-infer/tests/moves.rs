@@ -389,7 +389,7 @@ fn metric_spec(max_sites: usize) -> impl Strategy<Value = Spec> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(96))]
+    #![proptest_config(ProptestConfig::with_cases(256))]
 
     /// Every single expansion and swap move: never raises the energy, reaches the move's
     /// optimum when it is submodular, and under `Error` fails exactly when it is not.
@@ -659,7 +659,7 @@ fn connected_part(spec: &Spec, shared: &PairwiseCost) -> PairwiseMrf {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(24))]
+    #![proptest_config(ProptestConfig::with_cases(64))]
 
     /// The parallel component solve equals solving each component on its own, and does not
     /// depend on the number of threads.

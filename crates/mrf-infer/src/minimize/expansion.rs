@@ -1536,7 +1536,7 @@ pub const DEFAULT_RECYCLE_BUDGET: usize = 1 << 30;
 ///
 /// Measured on the peer-comparison instances (256² denoising, 16 labels, Potts): the first
 /// sweep costs about 15 % more than without recycling (the graphs are new memory), the
-/// second about half of the first, and later ones 5–10 % of it.
+/// second about half of the first, and later ones under a tenth of it.
 ///
 /// For metric pairwise costs with non-negative weights and non-negative unaries, a labelling
 /// from which no expansion move lowers the energy is within `2c` of the optimum,
