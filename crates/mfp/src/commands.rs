@@ -469,17 +469,21 @@ pub fn generate(suite: Suite, out: &Path, quick: bool) -> Result<Value, CliError
                 instances::knn_labels(10_000, 16, 8, 6)?,
                 false,
             )?;
-            for (name, cost) in [
-                ("grid20_potts_L5", LabelCost::Potts),
-                ("grid20_trunclin_L5", LabelCost::TruncatedLinear),
-                ("grid20_truncquad_L5", LabelCost::TruncatedQuadratic),
-            ] {
-                add_model(
-                    &mut optimality,
-                    name,
-                    instances::denoise(20, 5, cost, 7)?,
-                    true,
-                )?;
+            for seed in 1..=3u64 {
+                for (name, labels, cost) in [
+                    ("potts_L8", 8, LabelCost::Potts),
+                    ("trunclin_L8", 8, LabelCost::TruncatedLinear),
+                    ("truncquad_L5", 5, LabelCost::TruncatedQuadratic),
+                ] {
+                    let mrf =
+                        instances::optimality_grid(20, labels, cost, 0.25 * labels as f64, seed)?;
+                    add_model(
+                        &mut optimality,
+                        &format!("grid20_{name}_s{seed}"),
+                        mrf,
+                        true,
+                    )?;
+                }
             }
         }
         Suite::Examples => {

@@ -257,6 +257,51 @@ pub fn denoise(
     PairwiseMrf::uniform(side * side, labels, unary, edges, pairwise)
 }
 
+/// A small `side × side` grid for optimality checks against an exact solver: a
+/// piecewise-constant label field (three vertical bands and a block) observed through
+/// Gaussian noise of σ = `noise` labels; unary `min(10·|obs − a|, 60)` rounded; pairwise
+/// Potts λ = 25, truncated linear λ = 10, T = 2, or truncated quadratic λ = 6, T = 4 (not a
+/// metric: expansion moves need truncation). Small enough for toulbar2 to prove the optimum,
+/// noisy enough that move-making minimisers can miss it.
+pub fn optimality_grid(
+    side: usize,
+    labels: u32,
+    cost: LabelCost,
+    noise: f64,
+    seed: u64,
+) -> Result<PairwiseMrf, InferError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let normal = Normal::new(0.0, noise.max(1e-12)).expect("noise is finite and positive");
+    let l = labels as usize;
+    let mut unary = Vec::with_capacity(side * side * l);
+    for y in 0..side {
+        for x in 0..side {
+            let mut truth = if x < side / 3 {
+                0
+            } else if x < 2 * side / 3 {
+                l / 2
+            } else {
+                l - 1
+            };
+            if (side / 4..3 * side / 4).contains(&y) && (side / 4..side / 2).contains(&x) {
+                truth = l / 4;
+            }
+            let obs = truth as f64 + normal.sample(&mut rng);
+            unary.extend((0..l).map(|a| (10.0 * (obs - a as f64).abs()).min(60.0).round()));
+        }
+    }
+    let edges = grid_edges(side, side)
+        .into_iter()
+        .map(|(p, q)| Edge::new(p, q, 1.0))
+        .collect();
+    let pairwise = match cost {
+        LabelCost::Potts => cost_of(cost, 25.0, 0.0),
+        LabelCost::TruncatedLinear => cost_of(cost, 10.0, 2.0),
+        LabelCost::TruncatedQuadratic => cost_of(cost, 6.0, 4.0),
+    };
+    PairwiseMrf::uniform(side * side, labels, unary, edges, pairwise)
+}
+
 /// A synthetic stereo pair of `width × height` pixels with `labels` disparities: a textured
 /// scene of fronto-parallel layers (the background at disparity 2 and random rectangles at
 /// larger disparities) rendered into a left and a right view. Unary: `min(|L(x,y) −

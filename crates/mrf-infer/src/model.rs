@@ -173,7 +173,10 @@ impl PairwiseMrf {
             });
         }
         for p in 0..n {
-            for (a, &u) in unary[unary_offsets[p]..unary_offsets[p + 1]].iter().enumerate() {
+            for (a, &u) in unary[unary_offsets[p]..unary_offsets[p + 1]]
+                .iter()
+                .enumerate()
+            {
                 check_finite(|| format!("unary cost of site {p}, label {a}"), u)?;
             }
         }
@@ -511,7 +514,10 @@ mod tests {
     #[test]
     fn validation_errors() {
         let bad_label = chain().energy(&[0, 3, 0]);
-        assert!(matches!(bad_label, Err(InferError::LabelOutOfRange { site: 1, .. })));
+        assert!(matches!(
+            bad_label,
+            Err(InferError::LabelOutOfRange { site: 1, .. })
+        ));
         let self_loop = PairwiseMrf::uniform(
             2,
             2,
@@ -519,7 +525,10 @@ mod tests {
             vec![Edge::new(1, 1, 1.0)],
             PairwiseCost::Potts { lambda: 1.0 },
         );
-        assert!(matches!(self_loop, Err(InferError::SelfLoop { edge: 0, site: 1 })));
+        assert!(matches!(
+            self_loop,
+            Err(InferError::SelfLoop { edge: 0, site: 1 })
+        ));
         let nan = PairwiseMrf::uniform(
             2,
             2,
