@@ -247,6 +247,17 @@ def mfp_json(mfp: Path, *args) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+def toulbar2_version() -> str:
+    exe = shutil.which("toulbar2")
+    if exe is None:
+        return "missing"
+    text = subprocess.run([exe, "--version"], capture_output=True, text=True).stdout
+    for word in text.replace(",", " ").split():
+        if word[:1].isdigit() and "." in word:
+            return word
+    return "unknown version"
+
+
 def toulbar2_optimum(model, workdir: Path, name: str, timeout: int):
     """Writes the model as WCSP (integer costs) and returns the proven optimum energy, or
     None if toulbar2 did not prove optimality within the timeout."""
@@ -295,7 +306,7 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--quick", action="store_true", help="skip the 1024² graphs and the 64-label instances")
     ap.add_argument("--write-doc", action="store_true", help="write the table into docs/benchmarks.md")
-    ap.add_argument("--toulbar2-timeout", type=int, default=300)
+    ap.add_argument("--toulbar2-timeout", type=int, default=120)
     args = ap.parse_args()
 
     ensure_peers()
@@ -334,13 +345,13 @@ def main() -> int:
         print(rows_opt[-1], file=sys.stderr)
 
     pct = lambda g: "—" if g is None else f"{g:+.3f} %"
-    num = lambda x: "—" if x is None else f"{x:.6g}"
+    num = lambda x: "—" if x is None else (f"{x:.0f}" if float(x).is_integer() else f"{x:.10g}")
     out = []
     out.append(f"Command: `python3 scripts/compare_peers.py --repeats {args.repeats}{' --quick' if args.quick else ''}`  ")
     out.append(f"Date: {dt.date.today().isoformat()}  ")
     out.append(f"Machine: {machine()}  ")
-    out.append(f"Peers: PyMaxflow {importlib.import_module('maxflow').__version__}, gco-wrapper 3.0.9 (gco-v3), toulbar2 "
-               f"({subprocess.run(['toulbar2', '--version'], capture_output=True, text=True).stdout.strip().splitlines()[:1] if shutil.which('toulbar2') else 'missing'})  ")
+    out.append(f"Peers: PyMaxflow {importlib.import_module('maxflow').__version__}, gco-wrapper 3.0.9 (gco-v3), "
+               f"toulbar2 {toulbar2_version()}  ")
     out.append(f"Medians of {args.repeats} solves each; ratio = mfp / peer (below 1 is faster).\n")
     out.append("### Boykov–Kolmogorov max-flow vs PyMaxflow\n")
     out.append("| instance | nodes | arcs | mfp | PyMaxflow | ratio | same flow |")
@@ -359,6 +370,8 @@ def main() -> int:
     for r in rows_opt:
         out.append(f"| {r[0]} | {num(r[1])} | {num(r[2])} | {pct(r[3])} | {num(r[4])} | {pct(r[5])} | {num(r[6])} | {pct(r[7])} | {r[8]} |")
     table = "\n".join(out)
+    raw = {"bk": rows_bk, "expansion": rows_ex, "optimality": rows_opt}
+    (ROOT / "docs" / "benchmarks-peers.json").write_text(json.dumps(raw, indent=1) + "\n")
     print(table)
     if args.write_doc:
         doc = ROOT / "docs" / "benchmarks.md"

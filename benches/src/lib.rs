@@ -1,1 +1,3 @@
-//! Shared instance generators for the benches (seeded).
+//! Criterion benches for every crate of the workspace live in `benches/`; their inputs come
+//! from the seeded generators of `mfp::instances`, the same ones `mfp generate peers` writes
+//! for the peer comparison.

@@ -6,7 +6,7 @@
 //! ships no image data; each generator documents its model.
 
 use mrf_graph::{KnnGraphParams, KnnMode, Points};
-use mrf_infer::{Edge, InferError, PairwiseCost, PairwiseMrf};
+use mrf_infer::{Capacity, Edge, InferError, MaxFlow, PairwiseCost, PairwiseMrf};
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -23,6 +23,23 @@ pub struct FlowInstance {
     pub edges: Vec<(u32, u32, f64, f64)>,
     /// Whether every capacity is an integer.
     pub integral: bool,
+}
+
+impl FlowInstance {
+    /// The Boykov–Kolmogorov network of this instance: one `add_tweights` per node and one
+    /// `add_edge(i, j, cap_ij, cap_ji)` per edge, in order — the graph `mfp maxflow` builds
+    /// from the instance's DIMACS file (minus the two isolated terminal nodes).
+    pub fn to_maxflow<C: Capacity>(&self) -> MaxFlow<C> {
+        let mut g = MaxFlow::with_capacity(self.nodes, self.edges.len());
+        g.add_nodes(self.nodes);
+        for (p, &(s, t)) in self.terminals.iter().enumerate() {
+            g.add_tweights(p as u32, C::from_f64(s), C::from_f64(t));
+        }
+        for &(i, j, c, r) in &self.edges {
+            g.add_edge(i, j, C::from_f64(c), C::from_f64(r));
+        }
+        g
+    }
 }
 
 /// Edge weights of a grid segmentation graph.
@@ -156,9 +173,14 @@ fn segmentation_from(
 
 /// The symmetric k-NN graph of `points` (exact, mrf-graph's k-d tree): each undirected pair
 /// `(i, j)`, `i < j`, once, sorted.
-fn knn_pairs(points: &[f64], dim: usize, k: usize) -> Result<Vec<(u32, u32)>, InferError> {
+fn knn_pairs(
+    points: &[f64],
+    dim: usize,
+    k: usize,
+    mode: KnnMode,
+) -> Result<Vec<(u32, u32)>, InferError> {
     let graph = KnnGraphParams::new(k)
-        .mode(KnnMode::Symmetric)
+        .mode(mode)
         .check()?
         .build_euclidean(Points::new(points, dim)?)?;
     let mut pairs: Vec<(u32, u32)> = graph.edges().map(|(i, j, _)| (i, j)).collect();
@@ -193,7 +215,7 @@ pub fn knn_segmentation(
             (level + normal.sample(&mut rng)).clamp(0.0, 255.0)
         })
         .collect();
-    let edges = knn_pairs(&points, dim, k)?;
+    let edges = knn_pairs(&points, dim, k, KnnMode::Symmetric)?;
     Ok(segmentation_from(
         &image,
         &edges,
@@ -400,6 +422,18 @@ pub fn stereo(
 /// `min(|a − a_obs|, 4)·10` for an observed label `a_obs` that is wrong with probability 0.3),
 /// Potts pairwise with λ = 15 and unit weights.
 pub fn knn_labels(n: usize, labels: u32, k: usize, seed: u64) -> Result<PairwiseMrf, InferError> {
+    knn_labels_on(n, labels, k, KnnMode::Symmetric, seed)
+}
+
+/// [`knn_labels`] on the symmetric or the mutual k-NN graph (a mutual graph with small `k`
+/// falls apart into many components).
+pub fn knn_labels_on(
+    n: usize,
+    labels: u32,
+    k: usize,
+    mode: KnnMode,
+    seed: u64,
+) -> Result<PairwiseMrf, InferError> {
     let points = random_points(n, 2, seed);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x51_7cc1_b727_220a);
     let mut unary = Vec::with_capacity(n * labels as usize);
@@ -413,7 +447,7 @@ pub fn knn_labels(n: usize, labels: u32, k: usize, seed: u64) -> Result<Pairwise
         };
         unary.extend((0..labels).map(|a| (a.abs_diff(obs).min(4) * 10) as f64));
     }
-    let edges = knn_pairs(&points, 2, k)?
+    let edges = knn_pairs(&points, 2, k, mode)?
         .into_iter()
         .map(|(i, j)| Edge::new(i, j, 1.0))
         .collect();
@@ -434,7 +468,7 @@ mod tests {
     fn knn_pairs_match_brute_force() {
         for (n, dim, k) in [(300, 2, 6), (200, 6, 5), (50, 3, 49)] {
             let pts = random_points(n, dim, 7);
-            let got = knn_pairs(&pts, dim, k).unwrap();
+            let got = knn_pairs(&pts, dim, k, KnnMode::Symmetric).unwrap();
             let mut want = Vec::new();
             for i in 0..n {
                 let mut d: Vec<(f64, usize)> = (0..n)
