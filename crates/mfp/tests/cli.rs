@@ -159,13 +159,28 @@ fn exact_is_never_worse_than_the_move_makers() {
             .unwrap();
         assert!(e >= best - 1e-12, "{algo} below the optimum");
     }
-    // Truncated quadratic with T = 4 is not a metric: `error` must refuse, with a message.
-    let out = mfp(&["infer", &f, "--nonsubmodular", "error", "--json"]);
-    if !out.status.success() {
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains("not submodular"), "{err}");
-        assert_eq!(err.trim().lines().count(), 1);
-    }
+    // A negative Potts weight makes the first expansion move from all zeros non-submodular
+    // (A = D = 0, B = C = −λ, so B + C − A − D < 0): `error` must refuse in one line naming
+    // the edge, `truncate` must still answer.
+    let g = write(
+        dir.path(),
+        "negative.mrf",
+        "mrf 1\nsites 2\nlabels 2\nedges 1\npairwise potts 1\nunary\n0 1\n0 1\nedges_list\n0 1 -3\nend\n",
+    );
+    let out = mfp(&["infer", &g, "--nonsubmodular", "error", "--json"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("not submodular") && err.contains("edge 0"),
+        "{err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1);
+    // Truncation keeps the energy from rising: all zeros cost 0; (0, 1) and (1, 0) cost
+    // 1 − 3 = −2, the optimum; (1, 1) costs 2.
+    let e = last_json(&mfp(&["infer", &g, "--json"]))["energy"]
+        .as_f64()
+        .unwrap();
+    assert!(e <= 0.0, "{e}");
 }
 
 #[test]
