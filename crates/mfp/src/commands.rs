@@ -178,26 +178,35 @@ pub enum OrderChoice {
     Random,
 }
 
-/// Options of `mfp infer`.
-#[derive(Debug, Clone)]
+/// Options of `mfp infer` (its command-line flags).
+#[derive(Debug, Clone, clap::Args)]
 pub struct InferOptions {
     /// The algorithm.
+    #[arg(long, default_value = "expansion")]
     pub algo: Algo,
-    /// Non-submodular policy of expansion and swap.
+    /// What expansion and swap moves do with non-submodular terms.
+    #[arg(long, default_value = "truncate")]
     pub nonsubmodular: NonSubmodularChoice,
-    /// Label order.
+    /// Label order of expansion and swap sweeps.
+    #[arg(long, default_value = "sequential")]
     pub order: OrderChoice,
-    /// Seed for random orders and Gibbs.
+    /// Seed of the random label order and of the Gibbs sampler.
+    #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Sweep limit.
+    /// Upper bound on the number of sweeps (Gibbs: the number of sweeps).
+    #[arg(long, default_value_t = 1000)]
     pub max_sweeps: usize,
-    /// Gibbs temperature.
+    /// Gibbs temperature τ (P(x) ∝ exp(−E(x)/τ)).
+    #[arg(long, default_value_t = 1.0)]
     pub temperature: f64,
-    /// Split into connected components and solve them in parallel.
+    /// Solve connected components in parallel (on by default).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub components: bool,
-    /// Where to write the labelling.
+    /// Write the final labelling, one label per line, to this file.
+    #[arg(long)]
     pub labels_out: Option<PathBuf>,
-    /// Number of timed solves.
+    /// Solve this many times and report the median time.
+    #[arg(long, default_value_t = 1)]
     pub repeat: usize,
 }
 
@@ -220,9 +229,18 @@ pub fn solve_model(mrf: &PairwiseMrf, opts: &InferOptions) -> Result<Solution, C
         Algo::Swap => run_minimizer(mrf, opts.components, &params, || Swap::new(policy))?,
         Algo::Icm => run_minimizer(mrf, opts.components, &params, Icm::new)?,
         Algo::Exact => {
-            // The exact solver splits components itself and reaches the optimum in one sweep.
-            let exact = Exact::new(&ExactParams::default().check()?);
-            mrf_infer::minimize(mrf, &mut { exact }, None, &params, &mut ())?
+            // One direct solve (it splits components itself); running it through the driver
+            // would solve everything a second time only to confirm convergence.
+            let labels = Exact::new(&ExactParams::default().check()?).solve(mrf)?;
+            let start = mrf.energy_unchecked(&vec![0; mrf.num_sites()]);
+            let energy = mrf.energy(&labels)?;
+            Solution {
+                labels,
+                energy,
+                sweeps: 1,
+                termination: Termination::Converged,
+                trace: vec![start, energy],
+            }
         }
         Algo::Gibbs => gibbs_best(mrf, opts.temperature, opts.max_sweeps, opts.seed)?,
     };

@@ -28,7 +28,7 @@ enum Command {
         /// fits, i64 for larger integers, f64 otherwise.
         #[arg(long, default_value = "auto")]
         capacity: commands::CapacityChoice,
-        /// Solve this many times (from the same built graph) and report the median time.
+        /// Solve this many times, each on a freshly built graph, and report the median time.
         #[arg(long, default_value_t = 1)]
         repeat: usize,
         /// Print one JSON object as the last line of stdout.
@@ -39,33 +39,8 @@ enum Command {
     Infer {
         /// The model file.
         file: PathBuf,
-        /// The algorithm.
-        #[arg(long, default_value = "expansion")]
-        algo: commands::Algo,
-        /// What expansion and swap moves do with non-submodular terms.
-        #[arg(long, default_value = "truncate")]
-        nonsubmodular: commands::NonSubmodularChoice,
-        /// Label order of expansion and swap sweeps.
-        #[arg(long, default_value = "sequential")]
-        order: commands::OrderChoice,
-        /// Seed of the random label order and of the Gibbs sampler.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Upper bound on the number of sweeps (Gibbs: the number of sweeps).
-        #[arg(long, default_value_t = 1000)]
-        max_sweeps: usize,
-        /// Gibbs temperature τ (P(x) ∝ exp(−E(x)/τ)).
-        #[arg(long, default_value_t = 1.0)]
-        temperature: f64,
-        /// Solve connected components in parallel (on by default).
-        #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
-        components: bool,
-        /// Write the final labelling, one label per line, to this file.
-        #[arg(long)]
-        labels_out: Option<PathBuf>,
-        /// Solve this many times and report the median time.
-        #[arg(long, default_value_t = 1)]
-        repeat: usize,
+        #[command(flatten)]
+        opts: commands::InferOptions,
         /// Print one JSON object as the last line of stdout.
         #[arg(long)]
         json: bool,
@@ -112,32 +87,7 @@ fn run(cli: Cli) -> Result<(serde_json::Value, bool), CliError> {
             repeat,
             json,
         } => Ok((commands::maxflow(&file, capacity, repeat)?, json)),
-        Command::Infer {
-            file,
-            algo,
-            nonsubmodular,
-            order,
-            seed,
-            max_sweeps,
-            temperature,
-            components,
-            labels_out,
-            repeat,
-            json,
-        } => {
-            let opts = commands::InferOptions {
-                algo,
-                nonsubmodular,
-                order,
-                seed,
-                max_sweeps,
-                temperature,
-                components,
-                labels_out,
-                repeat,
-            };
-            Ok((commands::infer(&file, &opts)?, json))
-        }
+        Command::Infer { file, opts, json } => Ok((commands::infer(&file, &opts)?, json)),
         Command::Generate {
             suite,
             out,

@@ -25,6 +25,14 @@ fn last_json(out: &Output) -> Value {
     serde_json::from_str(last).expect("the last line is one JSON object")
 }
 
+/// The `energy` that `mfp infer FILE ARGS… --json` reports.
+fn infer_energy(file: &Path, args: &[&str]) -> f64 {
+    let mut all = vec!["infer", file.to_str().unwrap()];
+    all.extend_from_slice(args);
+    all.push("--json");
+    last_json(&mfp(&all))["energy"].as_f64().unwrap()
+}
+
 fn write(dir: &Path, name: &str, text: &str) -> String {
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
@@ -105,24 +113,8 @@ fn mrf_and_uai_give_the_same_result() {
         let a = gen_out.join(m["file"].as_str().unwrap());
         let b = gen_out.join(m["uai"].as_str().unwrap());
         for algo in ["expansion", "swap", "icm"] {
-            let ea = last_json(&mfp(&[
-                "infer",
-                a.to_str().unwrap(),
-                "--algo",
-                algo,
-                "--json",
-            ]))["energy"]
-                .as_f64()
-                .unwrap();
-            let eb = last_json(&mfp(&[
-                "infer",
-                b.to_str().unwrap(),
-                "--algo",
-                algo,
-                "--json",
-            ]))["energy"]
-                .as_f64()
-                .unwrap();
+            let ea = infer_energy(&a, &["--algo", algo]);
+            let eb = infer_energy(&b, &["--algo", algo]);
             // UAI stores exp(−cost): the energies agree up to the rounding of ln ∘ exp.
             assert!(
                 (ea - eb).abs() <= 1e-6 * ea.abs().max(1.0),
@@ -142,9 +134,7 @@ fn exact_is_never_worse_than_the_move_makers() {
         "c tiny\nmrf 1\nsites 6\nlabels 4\nedges 4\npairwise trunc_quadratic 1.5 4\nunary\n\
          0 3 1 4\n2 0 2 1\n3 3 0 1\n1 0 4 2\n0 2 2 0\n4 1 0 3\nedges_list\n0 1 1\n1 2 2\n3 4 1\n4 5 0.5\nend\n",
     );
-    let exact = last_json(&mfp(&["infer", &f, "--algo", "exact", "--json"]))["energy"]
-        .as_f64()
-        .unwrap();
+    let exact = infer_energy(Path::new(&f), &["--algo", "exact"]);
     // Brute force over all 4^6 labellings, through the library's energy.
     let mrf = read_model(&f).unwrap();
     let mut best = f64::INFINITY;
@@ -154,9 +144,7 @@ fn exact_is_never_worse_than_the_move_makers() {
     }
     assert_eq!(exact, best);
     for algo in ["expansion", "swap", "icm", "gibbs"] {
-        let e = last_json(&mfp(&["infer", &f, "--algo", algo, "--json"]))["energy"]
-            .as_f64()
-            .unwrap();
+        let e = infer_energy(Path::new(&f), &["--algo", algo]);
         assert!(e >= best - 1e-12, "{algo} below the optimum");
     }
     // A negative Potts weight makes the first expansion move from all zeros non-submodular
@@ -177,9 +165,7 @@ fn exact_is_never_worse_than_the_move_makers() {
     assert_eq!(err.trim().lines().count(), 1);
     // Truncation keeps the energy from rising: all zeros cost 0; (0, 1) and (1, 0) cost
     // 1 − 3 = −2, the optimum; (1, 1) costs 2.
-    let e = last_json(&mfp(&["infer", &g, "--json"]))["energy"]
-        .as_f64()
-        .unwrap();
+    let e = infer_energy(Path::new(&g), &[]);
     assert!(e <= 0.0, "{e}");
 }
 
