@@ -1,0 +1,1 @@
+//! Garnet random MDPs.

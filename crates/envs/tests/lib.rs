@@ -1,0 +1,5 @@
+//! Integration tests of envs.
+
+mod garnet;
+mod gridworld;
+mod smoothness;

@@ -1,0 +1,1 @@
+//! Kernel Bellman errors (paper §2, §3.1).

@@ -1,0 +1,1 @@
+//! Exact and soft dynamic programming on finite MDPs.

@@ -1,0 +1,74 @@
+//! The reinforcement-learning core of Markov field policies.
+//!
+//! Both algorithms of Boularias, Kroemer & Peters, "Algorithms for Learning Markov Field
+//! Policies", stand on the same machinery, which this crate provides (DESIGN.md §2–§3):
+//!
+//! - the environment interface, shaped like gymnasium's: [`Env`], [`Space`] ([`Discrete`],
+//!   [`BoxSpace`]), [`Step`] (`terminated` = no bootstrap, `truncated` = bootstrap), the
+//!   [`TimeLimit`] wrapper and [`MdpEnv`] (a finite MDP as an environment), with per-episode
+//!   seeding ([`episode_seed`]);
+//! - finite MDPs with sparse transitions, validated ([`FiniteMdp`], [`Reward`]);
+//! - policies: [`DeterministicPolicy`], [`StochasticPolicy`], non-stationary
+//!   [`NonStationaryPolicy`] `π_{0:H}`, parametric ([`LinearPolicy`], [`SoftmaxPolicy`]);
+//! - exact dynamic programming: policy evaluation, backward induction, value iteration, soft
+//!   (maximum causal entropy) backward induction, occupancies and the feature expectations
+//!   `φ^{π_{t:H}}` of inverse RL (paper §4.1);
+//! - datasets of transitions ([`Dataset`], [`Transition`]) and a reproducible parallel sampler
+//!   ([`sample_episodes`]);
+//! - LSTD and LSTD-Q (ridge and nested), dense and sparse, per step over a finite horizon;
+//! - kernel Bellman errors `BE(K, w_{t:t+1}, π_{t:t+1})` (paper §2 and §3.1), the "structure
+//!   penalty" of Markov field policies, in L1 (a linear program) and L2 (closed form).
+//!
+//! ```
+//! use rl_core::{FiniteMdp, MdpEnv, Reward, StochasticPolicy, TimeLimit, sample_episodes};
+//!
+//! // Two states; action 1 moves to state 1, which pays 1 per step.
+//! let mdp = FiniteMdp::builder(2, 2)
+//!     .transition(0, 0, 0, 1.0)
+//!     .transition(0, 1, 1, 1.0)
+//!     .transition(1, 0, 0, 1.0)
+//!     .transition(1, 1, 1, 1.0)
+//!     .reward(Reward::State(vec![0.0, 1.0]))
+//!     .init(vec![1.0, 0.0])
+//!     .horizon(4)
+//!     .build()?;
+//! let env = TimeLimit::new(MdpEnv::new(mdp), 4)?;
+//! let data = sample_episodes(&env, &StochasticPolicy::uniform(2, 2)?, 8, 100, 7)?;
+//! assert_eq!(data.len(), 8 * 4);
+//! # Ok::<(), rl_core::RlError>(())
+//! ```
+
+mod bellman;
+mod dataset;
+mod dp;
+mod env;
+mod error;
+mod features;
+mod lstd;
+mod mdp;
+mod policy;
+
+pub use dataset::{Dataset, Transition, rollout, sample_episodes};
+pub use env::{BoxSpace, Discrete, Env, MdpEnv, Space, Step, TimeLimit, clone_rng, episode_seed};
+pub use error::RlError;
+pub use features::{Features, FnFeatures, OneHot, TableFeatures};
+pub use mdp::{DEFAULT_TOLERANCE, FiniteMdp, FiniteMdpBuilder, Reward};
+pub use policy::{
+    DeterministicPolicy, FnPolicy, LinearPolicy, NonStationaryPolicy, ParametricPolicy, Policy,
+    SoftmaxPolicy, StochasticPolicy, TabularPolicy, check_policy,
+};
+// dp re-exports
+// lstd re-exports
+// bellman re-exports
+
+/// Compile-time check that the public types can be shared across threads.
+const _: () = {
+    const fn send_sync<T: Send + Sync>() {}
+    send_sync::<FiniteMdp>();
+    send_sync::<RlError>();
+    send_sync::<DeterministicPolicy>();
+    send_sync::<StochasticPolicy>();
+    send_sync::<NonStationaryPolicy<StochasticPolicy>>();
+    send_sync::<Dataset<usize, usize>>();
+    send_sync::<MdpEnv>();
+};

@@ -1,0 +1,1 @@
+//! LSTD and LSTD-Q.
