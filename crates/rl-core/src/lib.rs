@@ -58,6 +58,15 @@ pub use policy::{
     SoftmaxPolicy, StochasticPolicy, TabularPolicy, check_policy,
 };
 // dp re-exports
+pub use dp::{
+    DENSE_FILL_RATIO, Dynamics, FeatureExpectations, FeatureTable, FiniteValues, OptimalPolicy,
+    Representation, SoftSolution, ValidValueIterationParams, ValueIteration,
+    ValueIterationParams, backward_induction, backward_induction_with, discounted_visitation,
+    evaluate_discounted, evaluate_policy, evaluate_policy_with, feature_expectations,
+    feature_expectations_with, soft_backward_induction, soft_backward_induction_with,
+    state_action_occupancy, state_action_occupancy_with, state_occupancy, state_occupancy_with,
+    value_iteration,
+};
 // lstd re-exports
 // bellman re-exports
 
