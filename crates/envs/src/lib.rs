@@ -15,4 +15,11 @@ mod gridworld;
 
 pub use error::EnvError;
 // garnet re-exports
+pub use garnet::{
+    GarnetInit, GarnetParams, GarnetReward, RewardDistribution, ValidGarnetParams, garnet,
+};
 // gridworld re-exports
+pub use gridworld::{
+    CellKind, GridFamily, GridFamilyParams, Gridworld, GridworldEnv, GridworldParams, Move,
+    NUM_MOVES, Start, ValidGridFamilyParams, ValidGridworldParams, smoothness,
+};
