@@ -105,6 +105,14 @@ pub enum RlError {
         /// The solver's status.
         status: String,
     },
+    /// An error in the data or the system of step `step` of a finite-horizon problem.
+    #[error("step {step}: {source}")]
+    AtStep {
+        /// The step `t`.
+        step: usize,
+        /// What went wrong at that step.
+        source: Box<RlError>,
+    },
     /// An error from the graph layer.
     #[error(transparent)]
     Graph(#[from] GraphError),

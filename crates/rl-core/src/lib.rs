@@ -68,6 +68,12 @@ pub use dp::{
     value_iteration,
 };
 // lstd re-exports
+pub use lstd::{
+    DENSE_SOLVE_MAX_DIM, FnStateActionFeatures, LstdData, LstdDataRef, LstdParams,
+    LstdRegulariser, LstdSolution, OneHotStateAction, StateActionFeatures, ValidLstdParams,
+    fitted_backward_induction, lstd, lstd_sparse, td_residuals, td_residuals_sparse,
+    transitions_by_step,
+};
 // bellman re-exports
 
 /// Compile-time check that the public types can be shared across threads.
