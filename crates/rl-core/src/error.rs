@@ -97,6 +97,15 @@ pub enum RlError {
         /// Which system.
         what: &'static str,
     },
+    /// A matrix that must be positive semi-definite is not (an RKHS penalty on an indefinite
+    /// graph kernel).
+    #[error("{what} is not positive semi-definite (no Cholesky factorisation after a shift of {shift})")]
+    NotPositiveSemidefinite {
+        /// Which matrix.
+        what: &'static str,
+        /// The diagonal shift τ tried: the smallest eigenvalue is below about `−τ`.
+        shift: f64,
+    },
     /// An optimisation problem the solver could not solve.
     #[error("{what}: the solver stopped with status {status}")]
     Solver {

@@ -75,6 +75,12 @@ pub use lstd::{
     transitions_by_step,
 };
 // bellman re-exports
+pub use bellman::{
+    BellmanFit, BellmanMethod, BellmanNorm, BellmanParams, EmpiricalTransitions, HorizonFit,
+    HorizonStep, Regularizer, SparseMatrix, ValidBellmanParams, dictionary_bellman_error,
+    horizon_bellman_error, minimize_residual, sequential_bellman_error, step_bellman_error,
+    stationary_bellman_error,
+};
 
 /// Compile-time check that the public types can be shared across threads.
 const _: () = {
