@@ -1,23 +1,9 @@
-//! Garnet random MDPs ("generic average reward non-stationary environment test-bench";
+//! Garnet random MDPs ("generic average reward non-stationary environment testbed";
 //! Archibald, McKinnon & Thomas, "On the generation of Markov decision processes", 1995):
 //! `n` states, `m` actions and a branching factor `b`, the usual generator of random tabular
 //! MDPs on which exact answers are cheap.
 //!
-//! # The generator
-//! For each state–action pair `(s, a)`, in the order `s = 0, …, n − 1`, then `a = 0, …, m − 1`:
-//!
-//! 1. `b` distinct successors are drawn uniformly among the `n` states (a partial
-//!    Fisher–Yates shuffle: the `i`-th successor is uniform over the states not yet drawn);
-//! 2. their probabilities are uniform on the simplex `{p ∈ ℝᵇ : p ≥ 0, Σ p = 1}`: `b − 1` cut
-//!    points `u_k ~ U(0, 1)` are sorted, `0 = u_(0) ≤ u_(1) ≤ … ≤ u_(b−1) ≤ u_(b) = 1`, and
-//!    `p_k = u_(k) − u_(k−1)` are the gaps (the flat Dirichlet `Dir(1, …, 1)`). Cut points that
-//!    leave an empty gap, an event of probability 0 that rounding makes merely tiny, are drawn
-//!    again, so that every pair has exactly `b` successors.
-//!
-//! Then the rewards are drawn, `r(s)` for `s = 0, …` or `r(s, a)` row-major, i.i.d. from the
-//! [`RewardDistribution`]; then, for [`GarnetInit::Random`], the initial distribution (uniform on
-//! the simplex like a row). The whole MDP is a function of the generator's state: the same seed
-//! gives the same MDP.
+//! The generator is documented on [`garnet`].
 
 use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
@@ -221,8 +207,23 @@ impl ValidGarnetParams {
     }
 }
 
-/// Draws a Garnet MDP (see the [module docs](self) for the generator and the order of the
-/// draws). The same generator state gives the same MDP.
+/// Draws a Garnet MDP. The same generator state gives the same MDP.
+///
+/// # The generator
+/// For each state–action pair `(s, a)`, in the order `s = 0, …, n − 1`, then `a = 0, …, m − 1`:
+///
+/// 1. `b` distinct successors are drawn uniformly among the `n` states (a partial
+///    Fisher–Yates shuffle: the `i`-th successor is uniform over the states not yet drawn);
+/// 2. their probabilities are uniform on the simplex `{p ∈ ℝᵇ : p ≥ 0, Σ p = 1}`: `b − 1` cut
+///    points `u_k ~ U(0, 1)` are sorted, `0 = u_(0) ≤ u_(1) ≤ … ≤ u_(b−1) ≤ u_(b) = 1`, and
+///    `p_k = u_(k) − u_(k−1)` are the gaps (the flat Dirichlet `Dir(1, …, 1)`). Cut points that
+///    leave an empty gap, an event of probability 0 that rounding makes merely tiny, are drawn
+///    again, so that every pair has exactly `b` successors.
+///
+/// Then the rewards are drawn, `r(s)` for `s = 0, …` or `r(s, a)` row-major, i.i.d. from the
+/// [`RewardDistribution`]; then, for [`GarnetInit::Random`], the initial distribution (uniform on
+/// the simplex like a row). The whole MDP is a function of the generator's state: the same seed
+/// gives the same MDP.
 pub fn garnet<R: Rng + ?Sized>(
     params: &ValidGarnetParams,
     rng: &mut R,

@@ -2,33 +2,7 @@
 //! cells, reward maps, a horizon, and the 4-neighbour state graph over which Markov field
 //! policies put their prior (DESIGN.md §5, "Gridworlds").
 //!
-//! # Coordinates and states
-//! A cell is `(x, y)` with `x ∈ 0..width` the column and `y ∈ 0..height` the row; row 0 is the
-//! top one, so [`Move::North`] decreases `y` and [`Move::East`] increases `x`. Cells are indexed
-//! row-major (`y · width + x`). The states of the MDP are the free (non-wall) cells, numbered in
-//! that row-major order: [`Gridworld::state`] and [`Gridworld::cell`] convert.
-//!
-//! # Dynamics (the slip model)
-//! Four actions, [`Move::North`], [`Move::East`], [`Move::South`], [`Move::West`] (indices 0–3).
-//! From a non-absorbing state, the chosen move is carried out with probability `1 − slip`, and
-//! each of the three other moves with probability `slip / 3`. A move that would leave the grid or
-//! enter a wall leaves the agent where it is. Goal and hazard cells are absorbing: every action
-//! there stays put with probability 1.
-//!
-//! # Rewards
-//! Each free cell `c` has an *entry reward* `R(c)` = the reward map's entry for `c` (0 without a
-//! map) plus the goal or hazard reward if `c` is one. Entering `c` pays `R(c)`, and so does
-//! staying in `c` after bumping into a wall or the border. The MDP's state–action rewards are the
-//! expectation over the slip model, plus the per-step reward:
-//!
-//! ```text
-//! r(s, a) = step_reward + Σ_{s′} T(s, a, s′) · R(s′)      for s not absorbing,
-//! r(s, a) = 0                                             for s absorbing (goal or hazard).
-//! ```
-//!
-//! So an absorbing cell's reward is collected once, on entry, and nothing is earned afterwards.
-//! Hazards are absorbing like goals (a fall off a cliff ends the episode); a cell that merely
-//! costs something to cross is a negative entry in the reward map instead.
+//! The conventions (coordinates, the slip model, the rewards) are documented on [`Gridworld`].
 //!
 //! # Two families
 //! [`GridFamilyParams`] draws seeded gridworlds of two kinds: [`GridFamily::Smooth`], whose
@@ -424,8 +398,8 @@ impl ValidGridworldParams {
         &self.params
     }
 
-    /// Builds the gridworld: its MDP (see the [module docs](self) for the slip model and the
-    /// rewards), state maps, terminal mask and state graph.
+    /// Builds the gridworld: its MDP (see [`Gridworld`] for the slip model and the rewards),
+    /// state maps, terminal mask and state graph.
     pub fn build(&self) -> Result<Gridworld, EnvError> {
         let p = &self.params;
         let (w, h) = (p.width, p.height);
@@ -533,7 +507,35 @@ impl ValidGridworldParams {
 
 /// A gridworld: its finite MDP (states = free cells, actions = the four [`Move`]s), the maps
 /// between states and cells, the terminal mask, the 4-neighbour state graph, an environment and
-/// renderings. See the [module docs](self) for the conventions.
+/// renderings. Built by [`ValidGridworldParams::build`].
+///
+/// # Coordinates and states
+/// A cell is `(x, y)` with `x ∈ 0..width` the column and `y ∈ 0..height` the row; row 0 is the
+/// top one, so [`Move::North`] decreases `y` and [`Move::East`] increases `x`. Cells are indexed
+/// row-major (`y · width + x`). The states of the MDP are the free (non-wall) cells, numbered in
+/// that row-major order: [`Gridworld::state`] and [`Gridworld::cell`] convert.
+///
+/// # Dynamics (the slip model)
+/// Four actions, [`Move::North`], [`Move::East`], [`Move::South`], [`Move::West`] (indices 0–3).
+/// From a non-absorbing state, the chosen move is carried out with probability `1 − slip`, and
+/// each of the three other moves with probability `slip / 3`. A move that would leave the grid or
+/// enter a wall leaves the agent where it is. Goal and hazard cells are absorbing: every action
+/// there stays put with probability 1.
+///
+/// # Rewards
+/// Each free cell `c` has an *entry reward* `R(c)` = the reward map's entry for `c` (0 without a
+/// map) plus the goal or hazard reward if `c` is one. Entering `c` pays `R(c)`, and so does
+/// staying in `c` after bumping into a wall or the border. The MDP's state–action rewards are the
+/// expectation over the slip model, plus the per-step reward:
+///
+/// ```text
+/// r(s, a) = step_reward + Σ_{s′} T(s, a, s′) · R(s′)      for s not absorbing,
+/// r(s, a) = 0                                             for s absorbing (goal or hazard).
+/// ```
+///
+/// So an absorbing cell's reward is collected once, on entry, and nothing is earned afterwards.
+/// Hazards are absorbing like goals (a fall off a cliff ends the episode); a cell that merely
+/// costs something to cross is a negative entry in the reward map instead.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Gridworld {
     width: usize,
@@ -707,16 +709,19 @@ impl Gridworld {
                 })?;
                 let kind = self.cell_kind(x, y).unwrap_or(CellKind::Wall);
                 let mut chars = token.chars();
-                let (c, rest) = (chars.next(), chars.next());
-                let ok = match (kind, c, rest) {
-                    (CellKind::Free, Some(c), None) => Move::from_arrow(c).inspect(|m| {
-                        if let Some(s) = self.state(x, y) {
-                            actions[s] = m.index() as u32;
-                        }
-                    }),
-                    (kind, Some(c), None) if c == kind.symbol() => Some(Move::North),
+                let symbol = match (chars.next(), chars.next()) {
+                    (Some(c), None) => Some(c),
                     _ => None,
                 };
+                // The action read off a free cell; absorbing cells take action 0.
+                let ok = match (kind, symbol) {
+                    (CellKind::Free, Some(c)) => Move::from_arrow(c),
+                    (kind, Some(c)) if c == kind.symbol() => Some(Move::North),
+                    _ => None,
+                };
+                if let (Some(m), Some(s)) = (ok, self.state(x, y)) {
+                    actions[s] = m.index() as u32;
+                }
                 if ok.is_none() {
                     let expected = if kind == CellKind::Free {
                         "an arrow (↑ → ↓ ← or ^ > v <)".to_string()

@@ -8,6 +8,12 @@ use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
 use rl_core::{FiniteMdp, Reward};
 
+/// Compile-time check that the Garnet parameters can be shared across threads.
+const _: () = {
+    const fn send_sync<T: Send + Sync>() {}
+    send_sync::<ValidGarnetParams>();
+};
+
 fn draw(params: &ValidGarnetParams, seed: u64) -> FiniteMdp {
     garnet(params, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap()
 }

@@ -47,6 +47,16 @@ fn oracle_row(
     out
 }
 
+/// Compile-time check that the gridworld types can be shared across threads.
+const _: () = {
+    const fn send_sync<T: Send + Sync>() {}
+    send_sync::<Gridworld>();
+    send_sync::<envs::GridworldEnv>();
+    send_sync::<envs::ValidGridworldParams>();
+    send_sync::<envs::ValidGridFamilyParams>();
+    send_sync::<EnvError>();
+};
+
 fn build(params: GridworldParams) -> Gridworld {
     params.check().unwrap().build().unwrap()
 }
