@@ -832,10 +832,12 @@ pub fn smoothness(graph: &Graph, actions: &[u32], active: &[bool]) -> Result<f64
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum GridFamily {
     /// Optimal policy uniform over large regions. Two adjacent edges of the grid (a random
-    /// corner's row and column) are goal cells, one reward per edge drawn from `U(1, 2)`; there
-    /// are no walls and no step reward. With `γ < 1` the shorter way to the better-weighted edge
-    /// wins, so at `t = 0` every cell moves straight towards one of the two edges: two uniform
-    /// regions split by one staircase line.
+    /// corner's row and column) are goal cells, one reward per edge drawn from `U(1, 2)` (the
+    /// shared corner cell belongs to the row); there are no walls and no step reward. With
+    /// `γ < 1` each cell weighs the reward of an edge against its discounting over the distance
+    /// (about `γ^d · g`), so at `t = 0` every cell moves straight towards one of the two edges:
+    /// two uniform regions split by one staircase line. The moves off an edge's axis only delay
+    /// the goal, so they are strictly worse and the optimum has no ties.
     Smooth,
     /// Optimal policy that changes from cell to cell: a dense reward map with entry rewards
     /// drawn i.i.d. from `U(−1, 1)` and no goals or walls. Each cell heads for its best nearby
