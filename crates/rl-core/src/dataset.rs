@@ -132,6 +132,9 @@ impl<O, A> Dataset<O, A> {
     }
 }
 
+/// The transitions of one episode of environment `E`.
+pub type Episode<E> = Vec<Transition<<E as Env>::Obs, <E as Env>::Action>>;
+
 /// Rolls out one episode from `env.reset(seed)` until it terminates, is truncated, or
 /// `max_steps` steps were taken (then the last transition is marked truncated). The policy draws
 /// from `rng`.
@@ -141,7 +144,7 @@ pub fn rollout<E, P, R>(
     seed: Option<u64>,
     max_steps: usize,
     rng: &mut R,
-) -> Result<Vec<Transition<E::Obs, E::Action>>, RlError>
+) -> Result<Episode<E>, RlError>
 where
     E: Env,
     P: Policy<E::Obs, E::Action> + ?Sized,

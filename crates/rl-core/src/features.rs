@@ -76,7 +76,7 @@ pub struct TableFeatures {
 impl TableFeatures {
     /// From a row-major table with `dim` columns (`table.len()` a multiple of `dim`, `dim ≥ 1`).
     pub fn new(dim: usize, table: Vec<f64>) -> Result<Self, crate::RlError> {
-        if dim == 0 || table.len() % dim != 0 {
+        if dim == 0 || !table.len().is_multiple_of(dim) {
             return Err(crate::RlError::param(
                 "dim",
                 dim,

@@ -48,7 +48,7 @@ mod lstd;
 mod mdp;
 mod policy;
 
-pub use dataset::{Dataset, Transition, rollout, sample_episodes};
+pub use dataset::{Dataset, Episode, Transition, rollout, sample_episodes};
 pub use env::{BoxSpace, Discrete, Env, MdpEnv, Space, Step, TimeLimit, clone_rng, episode_seed};
 pub use error::RlError;
 pub use features::{Features, FnFeatures, OneHot, TableFeatures};
