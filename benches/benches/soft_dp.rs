@@ -1,9 +1,11 @@
 //! Soft (maximum causal entropy) backward induction + the forward occupancy pass, the inner
 //! loop of MaxEnt IRL (paper §4.1), on seeded random MDPs with 200 states × 4 actions and
-//! H = 100: branching 5 (sparse, CSR) and fully dense (200 successors, faer mat-vecs).
+//! H = 100: branching 5 (sparse, CSR), 100 (half the tensor) and fully dense (200 successors,
+//! faer mat-vecs).
 //!
 //! - `soft_dp/<mdp>/prepared`: `Dynamics` built once, `soft_backward_induction_with` +
 //!   `state_occupancy_with` (what an IRL iteration pays);
+//! - `soft_dp/<mdp>/prepared_csr`, `prepared_dense`: the same with each layout forced;
 //! - `soft_dp/<mdp>/oneshot`: the `&FiniteMdp` wrappers (they also prepare the dynamics);
 //! - `soft_dp/<mdp>/products_only`: the honest minimum on the dense layout, the 2H faer
 //!   mat-vecs `T v` and `Tᵀ w` alone;
@@ -19,8 +21,9 @@ use faer::{Accum, Mat, MatMut, MatRef, Par};
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 use rl_core::{
-    Dynamics, FiniteMdp, Reward, StochasticPolicy, backward_induction, evaluate_policy,
-    soft_backward_induction, soft_backward_induction_with, state_occupancy, state_occupancy_with,
+    Dynamics, FiniteMdp, Representation, Reward, StochasticPolicy, backward_induction,
+    evaluate_policy, soft_backward_induction, soft_backward_induction_with, state_occupancy,
+    state_occupancy_with,
 };
 
 const S: usize = 200;
@@ -70,7 +73,7 @@ fn random_mdp(seed: u64, branching: usize) -> FiniteMdp {
 fn soft_dp(c: &mut Criterion) {
     let mut group = c.benchmark_group("soft_dp");
     group.sample_size(30);
-    for (name, branching) in [("b5", 5), ("dense200", S)] {
+    for (name, branching) in [("b5", 5), ("b100", 100), ("dense200", S)] {
         let mdp = random_mdp(7 + branching as u64, branching);
         let dynamics = Dynamics::new(&mdp);
         let reward = mdp.reward_table();
@@ -81,6 +84,21 @@ fn soft_dp(c: &mut Criterion) {
                 black_box(state_occupancy_with(&dynamics, &sol).expect("valid input"))
             })
         });
+        // Both layouts, whatever `Dynamics::new` picks: the measurement behind
+        // `DENSE_FILL_RATIO`.
+        for (layout, repr) in [
+            ("csr", Representation::Sparse),
+            ("dense", Representation::Dense),
+        ] {
+            let forced = Dynamics::with_representation(&mdp, repr);
+            group.bench_function(format!("{name}/prepared_{layout}"), |bench| {
+                bench.iter(|| {
+                    let sol = soft_backward_induction_with(&forced, black_box(&reward), 1.0)
+                        .expect("valid input");
+                    black_box(state_occupancy_with(&forced, &sol).expect("valid input"))
+                })
+            });
+        }
         group.bench_function(format!("{name}/oneshot"), |bench| {
             bench.iter(|| {
                 let sol = soft_backward_induction(black_box(&mdp), 1.0).expect("valid input");

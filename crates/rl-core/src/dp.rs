@@ -823,8 +823,8 @@ pub fn soft_backward_induction_with(
                 *pa = ((qa - m) * inv_tau).exp();
                 z += *pa;
             }
-            *vs = m + temperature * z.ln();
             let log_z = z.ln();
+            *vs = m + temperature * log_z;
             let inv_z = 1.0 / z;
             for ((la, pa), &qa) in lp.iter_mut().zip(p.iter_mut()).zip(qs) {
                 *la = (qa - m) * inv_tau - log_z;
