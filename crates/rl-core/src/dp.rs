@@ -934,7 +934,7 @@ pub fn discounted_visitation(
     gamma: f64,
 ) -> Result<Vec<f64>, RlError> {
     check_gamma(gamma)?;
-    if n_states == 0 || occupancy.is_empty() || occupancy.len() % n_states != 0 {
+    if n_states == 0 || occupancy.is_empty() || !occupancy.len().is_multiple_of(n_states) {
         return Err(RlError::param(
             "n_states",
             n_states,
