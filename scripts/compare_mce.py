@@ -14,7 +14,7 @@ horizon 100 from a fixed seed, dumps it to JSON, and times in the same run:
   times the prepared path (`Dynamics` built once, `soft_backward_induction_with` +
   `state_occupancy_with`) and the one-shot `&FiniteMdp` path.
 
-Medians over `--repeats` runs. Both sides' V_0 must agree to 1e-9 (relative to max(1, |V_0|)).
+Medians over `--repeats` runs. Both sides' V_0 must agree to 1e-9 (absolute).
 With `--write-doc` the table goes between the `compare_mce.py` markers of docs/benchmarks.md.
 
     python3 scripts/compare_mce.py --python /tmp/imit-venv/bin/python --repeats 30 --write-doc
@@ -156,7 +156,9 @@ def machine():
     except OSError:
         pass
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return f"{cpu}, {os.cpu_count()} logical cores, load average {load:.2f} at start"
+    busy = " (busy: other work shared the cores, so the timings are noisy)" \
+        if load > 0.5 * (os.cpu_count() or 1) else ""
+    return f"{cpu}, {os.cpu_count()} logical cores, load average {load:.2f} at start{busy}"
 
 
 def write_doc(text):
@@ -204,10 +206,9 @@ def main():
                 cwd=ROOT, check=True, capture_output=True, text=True,
             ).stdout
             ours = json.loads(out.strip().splitlines()[-1])
-            scale = max(1.0, max(abs(x) for x in case["v0"]))
             dv = max(abs(a - b) for a, b in zip(ours["v0"], case["v0"]))
             dd = max(abs(a - b) for a, b in zip(ours["dcum"], case["dcum"]))
-            agree = dv <= V0_TOL * scale
+            agree = dv <= V0_TOL
             ok &= agree
             rows.append((case, ours, dv, dd, agree))
 
@@ -241,7 +242,7 @@ def main():
         write_doc(table)
         print(f"wrote {os.path.relpath(DOC, ROOT)}")
     if not ok:
-        print(f"V_0 differs by more than {V0_TOL} (relative to max(1, |V_0|))", file=sys.stderr)
+        print(f"V_0 differs by more than {V0_TOL}", file=sys.stderr)
         return 1
     return 0
 

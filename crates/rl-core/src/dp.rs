@@ -928,6 +928,12 @@ pub fn state_action_occupancy_with<P: TabularPolicy + ?Sized>(
 
 /// The discounted visitation `Σ_{t=0}^{H} γᵗ d_t(s)` of a [`state_occupancy`] table
 /// (`(H + 1) × S`; the state at `t = H` counts, as in `imitation`'s `Dcum`). γ ∈ [0, 1].
+///
+/// The occupancy recursion itself is never discounted; γ enters through the policy and
+/// here. `imitation`'s `mce_occupancy_measures(env, discount=γ)` recomputes the soft policy
+/// with γ = 1 unless one is passed; the discounted `Dcum` of its golden file
+/// (`tests/golden.rs`) is that of the soft policy computed *with* γ, i.e.
+/// `discounted_visitation(&state_occupancy(mdp, &soft_backward_induction(mdp, τ)?)?, S, γ)`.
 pub fn discounted_visitation(
     occupancy: &[f64],
     n_states: usize,
