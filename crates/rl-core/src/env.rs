@@ -1,14 +1,5 @@
 //! The environment interface (shaped like gymnasium's), spaces, the time-limit wrapper, and a
 //! finite MDP as an environment.
-//!
-//! # Seeding
-//! Every environment owns one random stream. `reset(Some(seed))` restarts it from `seed`
-//! (`ChaCha8Rng::seed_from_u64(seed)` in this crate's environments); `reset(None)` continues
-//! it, so a sequence of episodes started by one seeded reset and then unseeded resets is
-//! reproducible. An environment never reset with a seed starts from seed 0: nothing draws OS
-//! entropy. To run episodes in parallel reproducibly, give episode `k` its own stream with
-//! `reset(Some(episode_seed(seed, k)))` ([`episode_seed`]); that is what
-//! [`crate::sample_episodes`] does.
 
 use rand::rngs::ChaCha8Rng;
 use rand::{Rng, RngExt, SeedableRng};
@@ -156,7 +147,16 @@ pub struct Step<O, I = ()> {
     pub info: I,
 }
 
-/// An environment, shaped like gymnasium's `Env`. See the [module docs](self) for seeding.
+/// An environment, shaped like gymnasium's `Env`.
+///
+/// # Seeding
+/// Every environment owns one random stream. `reset(Some(seed))` restarts it from `seed`
+/// (`ChaCha8Rng::seed_from_u64(seed)` in this crate's environments); `reset(None)` continues
+/// it, so a sequence of episodes started by one seeded reset and then unseeded resets is
+/// reproducible. An environment never reset with a seed starts from seed 0: nothing draws OS
+/// entropy. To run episodes in parallel reproducibly, give episode `k` its own stream with
+/// `reset(Some(episode_seed(seed, k)))` ([`episode_seed`]); that is what
+/// [`crate::sample_episodes`] does.
 pub trait Env {
     /// Observations.
     type Obs: Clone;
