@@ -25,11 +25,12 @@
 //! product `Φᵀ(Φ − γDΦ′)` (two products, `ΦᵀΦ` and `ΦᵀDΦ′`, for the nested variant).
 
 use faer::linalg::matmul::matmul;
+use faer::linalg::matmul::triangular::{self, BlockStructure};
 use faer::linalg::solvers::Solve;
 use faer::prelude::{unzip, zip};
 use faer::sparse::linalg::matmul::{sparse_dense_matmul, sparse_sparse_matmul};
 use faer::sparse::{SparseColMat, SparseRowMatRef, SymbolicSparseColMat, Triplet};
-use faer::{Accum, Col, ColRef, Mat, MatRef, Par, Side};
+use faer::{Accum, Col, ColRef, Mat, MatMut, MatRef, Par, Side};
 
 use crate::dataset::{Dataset, Transition};
 use crate::error::{RlError, check_finite, check_gamma};
@@ -208,10 +209,11 @@ pub struct LstdDataRef<'a> {
 /// fill in enough that the dense `O(d³/3)` LU is the faster and the more robust solve.
 pub const DENSE_SOLVE_MAX_DIM: usize = 2048;
 
-/// About this many `f64` in the row block of the dense accumulation: 1 MiB, so that a block of
-/// `Φ` and its `Φ − γDΦ′` companion stay in the L2 cache between the elementwise pass and the
-/// product that consumes them.
-const BLOCK_ELEMS: usize = 1 << 17;
+/// About this many `f64` in a row block of the dense accumulation: 256 KiB, so that a block of
+/// `Φ` and its companion `Φ − γDΦ′` stay in the L2 cache between the elementwise pass that
+/// writes the companion and the product that consumes both. Measured on 100k × 100 (the `lstd`
+/// bench, `Par::Seq`): 2¹⁴–2¹⁵ elements are best, 2¹⁷ costs 10 % more, 2¹⁹ 25 %.
+const BLOCK_ELEMS: usize = 1 << 15;
 
 /// Pivot ratios at or below `d · ε` mean a numerically singular system.
 fn singular_ratio(d: usize) -> f64 {
@@ -651,8 +653,8 @@ fn block_rows(n: usize, d: usize) -> usize {
 
 /// Accumulates the moments of `data` block by block: for each block of rows `Φ_b`, the
 /// elementwise companion `M_b` (`Φ_b − γD_bΦ′_b` or `D_bΦ′_b`) is written into one reused
-/// scratch block, checked for non-finite entries while it is in cache, and consumed by
-/// `matmul(a, Accum::Add, Φ_bᵀ, M_b)`. No `n × d` temporary is formed.
+/// scratch block and consumed by `matmul(a, Accum::Add, Φ_bᵀ, M_b)` while it is in cache. No
+/// `n × d` temporary is formed.
 fn dense_moments(data: &LstdDataRef<'_>, mode: Mode, par: Par) -> Result<Moments, RlError> {
     let (n, d) = (data.phi.nrows(), data.phi.ncols());
     let bs = block_rows(n, d);
@@ -667,9 +669,8 @@ fn dense_moments(data: &LstdDataRef<'_>, mode: Mode, par: Par) -> Result<Moments
     let mut start = 0;
     while start < n {
         let m = bs.min(n - start);
-        let rows = start..start + m;
         let p = data.phi.subrows(start, m);
-        let term = &data.terminated[rows.clone()];
+        let term = &data.terminated[start..start + m];
         let accum = if start == 0 {
             Accum::Replace
         } else {
@@ -683,10 +684,6 @@ fn dense_moments(data: &LstdDataRef<'_>, mode: Mode, par: Par) -> Result<Moments
                 for (i, _) in term.iter().enumerate().filter(|&(_, &t)| t) {
                     s.as_mut().row_mut(i).copy_from(p.row(i));
                 }
-                // A non-finite entry of Φ, or of Φ′ on a bootstrapped row, shows in M_b.
-                if !all_finite(s.as_ref()) {
-                    return Err(locate_block(data, rows));
-                }
                 matmul(a.as_mut(), accum, p.transpose(), s.as_ref(), 1.0, par);
             }
             Mode::Nested => {
@@ -696,18 +693,12 @@ fn dense_moments(data: &LstdDataRef<'_>, mode: Mode, par: Par) -> Result<Moments
                 for (i, _) in term.iter().enumerate().filter(|&(_, &t)| t) {
                     s.as_mut().row_mut(i).fill(0.0);
                 }
-                if !all_finite(p) || !all_finite(s.as_ref()) {
-                    return Err(locate_block(data, rows));
-                }
-                matmul(a.as_mut(), accum, p.transpose(), p, 1.0, par);
+                gram_lower(a.as_mut(), accum, p, par);
                 let c = cross.as_mut().expect("allocated for Mode::Nested");
                 matmul(c.as_mut(), accum, p.transpose(), s.as_ref(), 1.0, par);
             }
             Mode::Gram => {
-                if !all_finite(p) {
-                    return Err(locate_non_finite_rows(data.phi, rows, "Φ (phi)"));
-                }
-                matmul(a.as_mut(), accum, p.transpose(), p, 1.0, par);
+                gram_lower(a.as_mut(), accum, p, par);
             }
         }
         matmul(
@@ -720,7 +711,38 @@ fn dense_moments(data: &LstdDataRef<'_>, mode: Mode, par: Par) -> Result<Moments
         );
         start += m;
     }
+    // NaN and ±∞ propagate through the products (NaN·0 and ∞·0 are NaN), so a non-finite
+    // entry of Φ, or of Φ′ on a bootstrapped row, shows in the d × d moments: check those, not
+    // the n × d data, and search the data only to report where.
+    let finite = all_finite(a.as_ref())
+        && cross.as_ref().is_none_or(|c| all_finite(c.as_ref()))
+        && b.iter().all(|x| x.is_finite());
+    if !finite {
+        return Err(locate_block(data, 0..n, !matches!(mode, Mode::Gram)));
+    }
+    if !matches!(mode, Mode::Plain(_)) {
+        for j in 1..d {
+            for i in 0..j {
+                a[(i, j)] = a[(j, i)];
+            }
+        }
+    }
     Ok(Moments { a, cross, b })
+}
+
+/// The lower triangle of `ΦᵀΦ` (half the flops of the full product; the caller mirrors it).
+fn gram_lower(a: MatMut<'_, f64>, accum: Accum, p: MatRef<'_, f64>, par: Par) {
+    triangular::matmul(
+        a,
+        BlockStructure::TriangularLower,
+        accum,
+        p.transpose(),
+        BlockStructure::Rectangular,
+        p,
+        BlockStructure::Rectangular,
+        1.0,
+        par,
+    );
 }
 
 fn all_finite(m: MatRef<'_, f64>) -> bool {
@@ -729,7 +751,7 @@ fn all_finite(m: MatRef<'_, f64>) -> bool {
 
 /// The first non-finite entry among `rows` of `Φ`, or of `Φ′` on their bootstrapped rows.
 #[cold]
-fn locate_block(data: &LstdDataRef<'_>, rows: std::ops::Range<usize>) -> RlError {
+fn locate_block(data: &LstdDataRef<'_>, rows: std::ops::Range<usize>, with_next: bool) -> RlError {
     let (first, end) = (rows.start, rows.end);
     for i in rows {
         for j in 0..data.phi.ncols() {
@@ -738,7 +760,7 @@ fn locate_block(data: &LstdDataRef<'_>, rows: std::ops::Range<usize>) -> RlError
                 return non_finite("Φ (phi)", i, j, v);
             }
         }
-        if !data.terminated[i] {
+        if with_next && !data.terminated[i] {
             for j in 0..data.phi_next.ncols() {
                 let v = data.phi_next[(i, j)];
                 if !v.is_finite() {
@@ -747,9 +769,9 @@ fn locate_block(data: &LstdDataRef<'_>, rows: std::ops::Range<usize>) -> RlError
             }
         }
     }
-    // Finite inputs whose combination Φ − γΦ′ overflowed.
+    // Finite inputs whose products overflowed.
     RlError::NonFinite {
-        what: "Φ − γΦ′ (an overflow)",
+        what: "the moments ΦᵀΦ, ΦᵀΦ′, Φᵀr (an overflow)",
         at: format!("transitions {first}..{end}"),
         value: f64::INFINITY,
     }
@@ -1385,8 +1407,8 @@ mod tests {
     #[test]
     fn blocks_smaller_than_the_data_give_the_same_moments() {
         // n > the block size exercises Accum::Add across blocks.
-        let (n, d) = (BLOCK_ELEMS / 4 * 3 / 4 + 17, 4);
-        assert!(n > block_rows(n, d));
+        let d = 4;
+        let n = 2 * block_rows(usize::MAX, d) + 17;
         let phi = Mat::<f64>::from_fn(n, d, |i, j| {
             ((i * 7 + j * 3) % 11) as f64 / 11.0 + (j == i % d) as u8 as f64
         });
