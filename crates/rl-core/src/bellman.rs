@@ -777,10 +777,10 @@ impl EmpiricalTransitions {
         self.matrix.row(i)
     }
 
-    /// The rows with at least one observed non-terminal successor.
+    /// The rows with at least one observed non-terminal successor (a positive entry).
     pub fn observed(&self) -> Vec<usize> {
         (0..self.num_rows())
-            .filter(|&i| self.matrix.offsets[i + 1] > self.matrix.offsets[i])
+            .filter(|&i| self.row(i).1.iter().any(|&p| p > 0.0))
             .collect()
     }
 
@@ -872,7 +872,8 @@ const NORMAL_EQUATIONS_CUT: f64 = 1e-12;
 ///
 /// Errors: an empty `A`; `b.len() ≠ nrows`; non-finite entries; a missing, misshapen,
 /// asymmetric or indefinite RKHS Gram ([`RlError::NotPositiveSemidefinite`]); a singular
-/// system; a solver failure ([`RlError::Solver`]).
+/// system; a solver failure ([`RlError::Solver`]: infeasibility certificates, iteration limits
+/// or numerical errors; clarabel's reduced-accuracy "almost solved" is accepted).
 pub fn minimize_residual(
     a: &SparseMatrix,
     b: &[f64],
@@ -1080,10 +1081,13 @@ fn svd_min_norm(a: &SparseMatrix, y: &[f64], cut: f64) -> Result<Vec<f64>, RlErr
 }
 
 /// The L1 LP / QP, and the L2 QP, through clarabel: `min ½ xᵀPx + qᵀx` s.t. `Cx + s = d`,
-/// `s ∈ cones`, over `x = (w, e, v)`:
+/// `s ∈ cones`, over `x = (w, e, v)`. `A` enters once, in `n` equality rows (stacking
+/// `±(A w − b) ≤ u` instead would put it twice into the KKT system, which clarabel factorises
+/// at every iteration):
 ///
-/// - L1: `e = u ≥ |A w − b|` entrywise (`A w − u ≤ b`, `−A w − u ≤ −b`), `qᵀx ∋ 1ᵀu`;
-/// - L2: `e = r = A w − b` (equality rows), `½ xᵀPx ∋ rᵀr`;
+/// - L1: `e = (p, q) ≥ 0` with `A w − p + q = b`, `qᵀx ∋ 1ᵀ(p + q)`; at the optimum
+///   `p + q = |A w − b|`;
+/// - L2: `e = r` with `A w − r = b`, `½ xᵀPx ∋ rᵀr`;
 /// - `ρ‖w‖₁`: `v ≥ |w|` (`w − v ≤ 0`, `−w − v ≤ 0`), `qᵀx ∋ ρ 1ᵀv`;
 /// - RKHS / ridge: `½ xᵀPx ∋ ρ wᵀGw` / `ρ wᵀw`.
 fn solve_conic(
@@ -1095,8 +1099,12 @@ fn solve_conic(
 ) -> Result<Vec<f64>, RlError> {
     let (n, m) = (a.nrows, a.ncols);
     let l1_pen = matches!(penalty, Penalty::L1(_));
-    let nx = m + n + if l1_pen { m } else { 0 };
-    let (e0, v0) = (m, m + n);
+    let ne = match norm {
+        BellmanNorm::L1 => 2 * n,
+        BellmanNorm::L2 => n,
+    };
+    let (e0, v0) = (m, m + ne);
+    let nx = v0 + if l1_pen { m } else { 0 };
 
     // P, upper triangle only (clarabel reads the upper triangle).
     let (mut pi, mut pj, mut pv) = (Vec::new(), Vec::new(), Vec::new());
@@ -1115,70 +1123,63 @@ fn solve_conic(
             }
         }
         Penalty::Ridge(rho) => {
-            for i in 0..m {
-                pi.push(i);
-                pj.push(i);
-                pv.push(2.0 * rho);
-            }
+            pi.extend(0..m);
+            pj.extend(0..m);
+            pv.extend(std::iter::repeat_n(2.0 * rho, m));
         }
         Penalty::None | Penalty::L1(_) => {}
     }
     let mut q = vec![0.0; nx];
     match norm {
-        BellmanNorm::L1 => q[e0..e0 + n].iter_mut().for_each(|x| *x = 1.0),
+        BellmanNorm::L1 => q[e0..e0 + 2 * n].iter_mut().for_each(|x| *x = 1.0),
         BellmanNorm::L2 => {
-            for i in 0..n {
-                pi.push(e0 + i);
-                pj.push(e0 + i);
-                pv.push(2.0);
-            }
+            pi.extend(e0..e0 + n);
+            pj.extend(e0..e0 + n);
+            pv.extend(std::iter::repeat_n(2.0, n));
         }
     }
     if let Penalty::L1(rho) = penalty {
         q[v0..v0 + m].iter_mut().for_each(|x| *x = rho);
     }
 
-    let (mut ci, mut cj, mut cv) = (Vec::new(), Vec::new(), Vec::new());
-    let mut d = Vec::new();
-    let push_a_rows =
-        |sign: f64, row0: usize, ci: &mut Vec<usize>, cj: &mut Vec<usize>, cv: &mut Vec<f64>| {
-            for i in 0..n {
-                let (cols, values) = a.row(i);
-                for (&j, &v) in cols.iter().zip(values) {
-                    ci.push(row0 + i);
-                    cj.push(j as usize);
-                    cv.push(sign * v);
-                }
-                ci.push(row0 + i);
-                cj.push(e0 + i);
-                cv.push(-1.0);
-            }
-        };
-    let mut cones: Vec<SupportedConeT<f64>> = Vec::new();
-    match norm {
-        BellmanNorm::L1 => {
-            push_a_rows(1.0, 0, &mut ci, &mut cj, &mut cv);
-            push_a_rows(-1.0, n, &mut ci, &mut cj, &mut cv);
-            d.extend_from_slice(b);
-            d.extend(b.iter().map(|x| -x));
-            cones.push(NonnegativeConeT(2 * n));
+    let cap = a.nnz() + 4 * n + 4 * m;
+    let (mut ci, mut cj, mut cv) = (
+        Vec::with_capacity(cap),
+        Vec::with_capacity(cap),
+        Vec::with_capacity(cap),
+    );
+    let mut entry = |i: usize, j: usize, v: f64| {
+        ci.push(i);
+        cj.push(j);
+        cv.push(v);
+    };
+    // Rows 0..n (zero cone): A w − p + q = b (L1) or A w − r = b (L2).
+    for i in 0..n {
+        let (cols, values) = a.row(i);
+        for (&j, &v) in cols.iter().zip(values) {
+            entry(i, j as usize, v);
         }
-        BellmanNorm::L2 => {
-            push_a_rows(1.0, 0, &mut ci, &mut cj, &mut cv);
-            d.extend_from_slice(b);
-            cones.push(ZeroConeT(n));
+        entry(i, e0 + i, -1.0);
+        if norm == BellmanNorm::L1 {
+            entry(i, e0 + n + i, 1.0);
         }
+    }
+    let mut d = b.to_vec();
+    let mut cones: Vec<SupportedConeT<f64>> = vec![ZeroConeT(n)];
+    if norm == BellmanNorm::L1 {
+        // −p ≤ 0, −q ≤ 0.
+        for k in 0..2 * n {
+            entry(n + k, e0 + k, -1.0);
+        }
+        d.extend(std::iter::repeat_n(0.0, 2 * n));
+        cones.push(NonnegativeConeT(2 * n));
     }
     if l1_pen {
         let row0 = d.len();
         for j in 0..m {
             for (k, sign) in [(0, 1.0), (m, -1.0)] {
-                ci.push(row0 + k + j);
-                cj.push(j);
-                cv.push(sign);
-                ci.push(row0 + k + j);
-                cj.push(v0 + j);
-                cv.push(-1.0);
+                entry(row0 + k + j, j, sign);
+                entry(row0 + k + j, v0 + j, -1.0);
             }
         }
         d.extend(std::iter::repeat_n(0.0, 2 * m));
@@ -1204,6 +1205,9 @@ fn solve_conic(
             status: format!("{e:?}"),
         })?;
     solver.solve();
+    // AlmostSolved is clarabel's "solved to its reduced tolerances" (duality gap 5e-5,
+    // feasibility 1e-4): accurate enough for a score, and the reported values are recomputed
+    // from w anyway.
     match solver.solution.status {
         SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver.solution.x[..m].to_vec()),
         status => Err(RlError::Solver {
@@ -1356,6 +1360,13 @@ fn horizon_totals(steps: Vec<BellmanFit>, norm: BellmanNorm) -> HorizonFit {
 /// column block t and `−γ T̂_{π_t} K_{π_{t+1}}` in block t+1) with the block-diagonal RKHS Gram
 /// `diag(K_{π_t})`; the L1 version is one LP. Its objective is at most that of
 /// [`sequential_bellman_error`], whose solution is one feasible point of this problem.
+///
+/// Cost: the L2 closed forms factorise one sparse `Σn_t × Σn_t` system (faer, supernodal) and
+/// stay fast. The L1 program couples all steps in one KKT system, which clarabel factorises
+/// (QDLDL, not supernodal) at each of its ~10 iterations, and its fill grows like that of a
+/// 3-D grid: measured on a 50 × 50 grid (2 500 states per step, release build), H = 4 took
+/// about 9 s against 0.3 s for the sequential variant. Prefer the sequential variant, or L2,
+/// for long horizons over many states.
 pub fn horizon_bellman_error(
     steps: &[HorizonStep<'_>],
     params: &ValidBellmanParams,
@@ -1479,6 +1490,23 @@ pub fn sequential_bellman_error(
 /// §3.4, DESIGN.md §3 "continuous policies"): `min_w ‖K_π w − γ T̂_π K_π w − R‖ + ρ pen(w)`,
 /// i.e. [`minimize_residual`] with `A = K_π − γ T̂_π K_π` and the RKHS Gram `K_π`. `T̂` maps the
 /// states onto themselves (`n × n`).
+///
+/// ```
+/// use mrf_graph::{Graph, Potts, StateActionKernel, policy_gram};
+/// use rl_core::{BellmanParams, EmpiricalTransitions, Regularizer, stationary_bellman_error};
+///
+/// // A chain of four states, each moving right (the last one stays); reward 1 at the end.
+/// let graph = Graph::from_edges(4, &[(0, 1, 0.4), (1, 2, 0.4), (2, 3, 0.4)])?;
+/// let kernel = StateActionKernel::new(graph, Potts);
+/// let t = EmpiricalTransitions::from_triplets(4, 4, &[(0, 1, 1.0), (1, 2, 1.0), (2, 3, 1.0), (3, 3, 1.0)])?;
+/// let rewards = [0.0, 0.0, 0.0, 1.0];
+/// let params = BellmanParams::new().gamma(0.9).regularizer(Regularizer::Rkhs).rho(0.1).check()?;
+/// let smooth = stationary_bellman_error(&policy_gram(&kernel, &[1, 1, 1, 1])?, &t, &rewards, &params)?;
+/// let rough = stationary_bellman_error(&policy_gram(&kernel, &[1, 0, 1, 0])?, &t, &rewards, &params)?;
+/// assert!(smooth.objective.is_finite() && rough.objective.is_finite());
+/// assert!((smooth.per_transition - smooth.residual_norm / 4.0).abs() < 1e-12);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn stationary_bellman_error(
     k: &SparseGram,
     transitions: &EmpiricalTransitions,
