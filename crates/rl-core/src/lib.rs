@@ -92,4 +92,13 @@ const _: () = {
     send_sync::<NonStationaryPolicy<StochasticPolicy>>();
     send_sync::<Dataset<usize, usize>>();
     send_sync::<MdpEnv>();
+    send_sync::<Dynamics>();
+    send_sync::<SoftSolution>();
+    send_sync::<FiniteValues>();
+    send_sync::<LstdSolution>();
+    send_sync::<ValidLstdParams>();
+    send_sync::<SparseMatrix>();
+    send_sync::<EmpiricalTransitions>();
+    send_sync::<ValidBellmanParams>();
+    send_sync::<BellmanFit>();
 };
