@@ -99,7 +99,9 @@ pub enum RlError {
     },
     /// A matrix that must be positive semi-definite is not (an RKHS penalty on an indefinite
     /// graph kernel).
-    #[error("{what} is not positive semi-definite (no Cholesky factorisation after a shift of {shift})")]
+    #[error(
+        "{what} is not positive semi-definite (no Cholesky factorisation after a shift of {shift})"
+    )]
     NotPositiveSemidefinite {
         /// Which matrix.
         what: &'static str,

@@ -60,17 +60,16 @@ pub use policy::{
 // dp re-exports
 pub use dp::{
     DENSE_FILL_RATIO, Dynamics, FeatureExpectations, FeatureTable, FiniteValues, OptimalPolicy,
-    Representation, SoftSolution, ValidValueIterationParams, ValueIteration,
-    ValueIterationParams, backward_induction, backward_induction_with, discounted_visitation,
-    evaluate_discounted, evaluate_policy, evaluate_policy_with, feature_expectations,
-    feature_expectations_with, soft_backward_induction, soft_backward_induction_with,
-    state_action_occupancy, state_action_occupancy_with, state_occupancy, state_occupancy_with,
-    value_iteration,
+    Representation, SoftSolution, ValidValueIterationParams, ValueIteration, ValueIterationParams,
+    backward_induction, backward_induction_with, discounted_visitation, evaluate_discounted,
+    evaluate_policy, evaluate_policy_with, feature_expectations, feature_expectations_with,
+    soft_backward_induction, soft_backward_induction_with, state_action_occupancy,
+    state_action_occupancy_with, state_occupancy, state_occupancy_with, value_iteration,
 };
 // lstd re-exports
 pub use lstd::{
-    DENSE_SOLVE_MAX_DIM, FnStateActionFeatures, LstdData, LstdDataRef, LstdParams,
-    LstdRegulariser, LstdSolution, OneHotStateAction, StateActionFeatures, ValidLstdParams,
+    DENSE_SOLVE_MAX_DIM, FnStateActionFeatures, LstdData, LstdDataRef, LstdParams, LstdRegularizer,
+    LstdSolution, OneHotStateAction, StateActionFeatures, ValidLstdParams,
     fitted_backward_induction, lstd, lstd_sparse, td_residuals, td_residuals_sparse,
     transitions_by_step,
 };
@@ -78,8 +77,8 @@ pub use lstd::{
 pub use bellman::{
     BellmanFit, BellmanMethod, BellmanNorm, BellmanParams, EmpiricalTransitions, HorizonFit,
     HorizonStep, Regularizer, SparseMatrix, ValidBellmanParams, dictionary_bellman_error,
-    horizon_bellman_error, minimize_residual, sequential_bellman_error, step_bellman_error,
-    stationary_bellman_error,
+    horizon_bellman_error, minimize_residual, sequential_bellman_error, stationary_bellman_error,
+    step_bellman_error,
 };
 
 /// Compile-time check that the public types can be shared across threads.

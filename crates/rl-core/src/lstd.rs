@@ -8,11 +8,11 @@
 //! - `terminated_i` means `s′_i` is terminal: row `i` of `Φ′` is replaced by 0 (no bootstrap) and
 //!   its entries are never used. A *truncated* transition (the episode was cut by a time limit)
 //!   bootstraps as usual: pass only the terminated flags. Write `D = diag(1 − terminated)`.
-//! - **Ridge LSTD** ([`LstdRegulariser::Ridge`], Bradtke & Barto 1996, Boyan 2002):
+//! - **Ridge LSTD** ([`LstdRegularizer::Ridge`], Bradtke & Barto 1996, Boyan 2002):
 //!   `(Φᵀ(Φ − γDΦ′) + λI) w = Φᵀr`. Its solution satisfies the regularised projected Bellman
 //!   equation `Φᵀ(r + γDΦ′w − Φw) = λw`.
-//! - **Nested LSTD** ([`LstdRegulariser::Nested`]), the two-level problem of Farahmand et al.
-//!   (2008) and Hoffman et al. (2011) with a ridge at each level; see [`LstdRegulariser::Nested`]
+//! - **Nested LSTD** ([`LstdRegularizer::Nested`]), the two-level problem of Farahmand et al.
+//!   (2008) and Hoffman et al. (2011) with a ridge at each level; see [`LstdRegularizer::Nested`]
 //!   for its equations.
 //! - **LSTD-Q** (Lagoudakis & Parr 2003) is the same solver over state–action features
 //!   `φ(s, a)`, with next features `φ(s′, π(s′))` or `Σ_a π(a | s′) φ(s′, a)`;
@@ -38,7 +38,7 @@ use crate::features::Features;
 
 /// How the LSTD system is regularised.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum LstdRegulariser {
+pub enum LstdRegularizer {
     /// Ridge LSTD: `(Φᵀ(Φ − γDΦ′) + λI) w = Φᵀr` with `λ ≥ 0` (0 gives plain LSTD).
     Ridge(f64),
     /// Nested (projected) LSTD with a ridge at each of its two levels.
@@ -87,7 +87,7 @@ pub enum LstdRegulariser {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LstdParams {
     gamma: f64,
-    regulariser: LstdRegulariser,
+    regulariser: LstdRegularizer,
     par: Par,
 }
 
@@ -96,21 +96,21 @@ impl LstdParams {
     pub fn new(gamma: f64) -> Self {
         LstdParams {
             gamma,
-            regulariser: LstdRegulariser::Ridge(0.0),
+            regulariser: LstdRegularizer::Ridge(0.0),
             par: Par::Seq,
         }
     }
 
     /// Ridge LSTD with `λ ≥ 0`.
     pub fn ridge(mut self, lambda: f64) -> Self {
-        self.regulariser = LstdRegulariser::Ridge(lambda);
+        self.regulariser = LstdRegularizer::Ridge(lambda);
         self
     }
 
     /// Nested LSTD with the projection ridge `λ_p ≥ 0` and the fixed-point ridge `λ_f ≥ 0`
-    /// (see [`LstdRegulariser::Nested`]).
+    /// (see [`LstdRegularizer::Nested`]).
     pub fn nested(mut self, projection: f64, fixed_point: f64) -> Self {
-        self.regulariser = LstdRegulariser::Nested {
+        self.regulariser = LstdRegularizer::Nested {
             projection,
             fixed_point,
         };
@@ -118,7 +118,7 @@ impl LstdParams {
     }
 
     /// Any regulariser.
-    pub fn regulariser(mut self, regulariser: LstdRegulariser) -> Self {
+    pub fn regularizer(mut self, regulariser: LstdRegularizer) -> Self {
         self.regulariser = regulariser;
         self
     }
@@ -141,8 +141,8 @@ impl LstdParams {
             }
         };
         match self.regulariser {
-            LstdRegulariser::Ridge(l) => ridge("ridge", l)?,
-            LstdRegulariser::Nested {
+            LstdRegularizer::Ridge(l) => ridge("ridge", l)?,
+            LstdRegularizer::Nested {
                 projection,
                 fixed_point,
             } => {
@@ -164,7 +164,7 @@ impl ValidLstdParams {
         self.0.gamma
     }
     /// The regulariser.
-    pub fn regulariser(&self) -> LstdRegulariser {
+    pub fn regularizer(&self) -> LstdRegularizer {
         self.0.regulariser
     }
     /// The parallelism of the products.
@@ -220,7 +220,7 @@ fn singular_ratio(d: usize) -> f64 {
     d as f64 * f64::EPSILON
 }
 
-/// Dense LSTD: solves the system of `params.regulariser()` (see the module docs) for `n`
+/// Dense LSTD: solves the system of `params.regularizer()` (see the module docs) for `n`
 /// transitions `Φ` (`n × d`), `Φ′` (`n × d`), `rewards` and `terminated` (length `n`).
 ///
 /// The moments are accumulated over row blocks with faer's `matmul` (`Accum::Add`), so the
@@ -247,12 +247,12 @@ pub fn lstd(
     };
     check_shapes(&data, Some(phi.ncols()))?;
     let gamma = params.gamma();
-    match params.regulariser() {
-        LstdRegulariser::Ridge(lambda) => {
+    match params.regularizer() {
+        LstdRegularizer::Ridge(lambda) => {
             let m = dense_moments(&data, Mode::Plain(gamma), params.par())?;
             solve_ridge(m.a, &m.b, lambda, params.par())
         }
-        LstdRegulariser::Nested {
+        LstdRegularizer::Nested {
             projection,
             fixed_point,
         } => {
@@ -319,12 +319,12 @@ fn lstd_sparse_with_switch(
         terminated,
     )?;
     let (gamma, par) = (params.gamma(), params.par());
-    match params.regulariser() {
-        LstdRegulariser::Ridge(lambda) if d <= dense_max_dim => {
+    match params.regularizer() {
+        LstdRegularizer::Ridge(lambda) if d <= dense_max_dim => {
             let m = sparse_moments_dense(phi, phi_next, rewards, terminated, Some(gamma), par)?;
             solve_ridge(m.a, &m.b, lambda, par)
         }
-        LstdRegulariser::Nested {
+        LstdRegularizer::Nested {
             projection,
             fixed_point,
         } => {
@@ -332,7 +332,7 @@ fn lstd_sparse_with_switch(
             let cross = m.cross.expect("nested moments carry ΦᵀDΦ′");
             solve_nested(&m.a, &cross, &m.b, gamma, projection, fixed_point, par)
         }
-        LstdRegulariser::Ridge(lambda) => {
+        LstdRegularizer::Ridge(lambda) => {
             let phi_csc = row_to_col_major(phi, None, "Φ (phi)")?;
             let next_csc = row_to_col_major(phi_next, Some(terminated), "Φ′ (phi_next)")?;
             let sigma = sparse_product(phi, &phi_csc, par, "the sparse product ΦᵀΦ")?;
@@ -575,7 +575,7 @@ fn check_weights(d: usize, weights: &[f64]) -> Result<(), RlError> {
 /// the sample version of exact finite-horizon policy evaluation `V_t = r^π + γ P^π V_{t+1}`
 /// (non-stationary: `Φ′_t` holds the features of the successors at step `t + 1`, e.g.
 /// `φ(s′, π_{t+1}(s′))` for LSTD-Q). Each step is a ridge regression onto a fixed target, not a
-/// fixed point, so only [`LstdRegulariser::Ridge`] applies. Feature dimensions may differ per
+/// fixed point, so only [`LstdRegularizer::Ridge`] applies. Feature dimensions may differ per
 /// step: `Φ′_t` has the columns of `Φ_{t+1}`; `Φ′_{H−1}` is not used (`w_H = 0`).
 ///
 /// Returns `H` solutions, `[t]` holding `w_t`.
@@ -594,10 +594,10 @@ pub fn fitted_backward_induction(
             what: "the steps of the horizon",
         });
     }
-    let LstdRegulariser::Ridge(lambda) = params.regulariser() else {
+    let LstdRegularizer::Ridge(lambda) = params.regularizer() else {
         return Err(RlError::param(
             "regulariser",
-            format!("{:?}", params.regulariser()),
+            format!("{:?}", params.regularizer()),
             "fitted backward induction fits a ridge regression per step; use Ridge(λ)",
         ));
     };
@@ -988,7 +988,7 @@ fn solve_spd(
 }
 
 /// Nested LSTD from its moments `Σ = ΦᵀΦ`, `Σ′ = ΦᵀDΦ′`, `b = Φᵀr` (see
-/// [`LstdRegulariser::Nested`]): `X = (Σ + λ_p I)⁻¹Σ′`, `G = I − γX`,
+/// [`LstdRegularizer::Nested`]): `X = (Σ + λ_p I)⁻¹Σ′`, `G = I − γX`,
 /// `(GᵀΣG + λ_f I) w = Gᵀb`.
 fn solve_nested(
     sigma: &Mat<f64>,
@@ -1491,7 +1491,7 @@ mod tests {
         ] {
             let dense = lstd(pd.as_ref(), qd.as_ref(), &r, &term, &params).unwrap();
             for par in [Par::Seq, Par::rayon(3)] {
-                let params = LstdParams::regulariser(LstdParams::new(0.9), params.regulariser())
+                let params = LstdParams::regularizer(LstdParams::new(0.9), params.regularizer())
                     .par(par)
                     .check()
                     .unwrap();
