@@ -48,6 +48,7 @@
 
 mod error;
 mod garnet;
+pub mod grasp;
 mod gridworld;
 
 pub use error::EnvError;
