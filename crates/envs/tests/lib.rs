@@ -1,5 +1,6 @@
 //! Integration tests of envs.
 
 mod garnet;
+mod grasp_camera;
 mod gridworld;
 mod smoothness;

@@ -11,6 +11,10 @@ mod objects;
 
 pub use mesh::{GraspObject, Mesh, PointCloud};
 // camera re-exports
+pub use camera::{
+    CameraParams, DepthCamera, NOISE_SIGMA_0, NOISE_SIGMA_2, NOISE_Z_0, ScanTarget,
+    ValidCameraParams, sigma_z,
+};
 // cloud re-exports
 // hand re-exports
 // objects re-exports

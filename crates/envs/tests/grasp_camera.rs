@@ -1,0 +1,313 @@
+//! The depth camera and cloud processing of the grasp environment, on hand-built meshes (a
+//! plane, boxes, a sphere) whose images are known analytically.
+
+use envs::grasp::{CameraParams, DepthCamera, GraspObject, Mesh, ScanTarget, sigma_z};
+use nalgebra::{Isometry3, Point3, Vector3};
+use rand::SeedableRng;
+use rand::rngs::ChaCha8Rng;
+
+/// A rectangle centred at `c` spanning `c ± u ± v`, normal along `u × v`.
+fn quad(c: Point3<f64>, u: Vector3<f64>, v: Vector3<f64>) -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
+    let vs = vec![c - u - v, c + u - v, c + u + v, c - u + v];
+    (vs, vec![[0, 1, 2], [0, 2, 3]])
+}
+
+/// An axis-aligned box, outward normals.
+fn cuboid(c: Point3<f64>, h: Vector3<f64>) -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
+    let vs = (0..8)
+        .map(|k| {
+            let s = |b: usize| if k >> b & 1 == 1 { 1.0 } else { -1.0 };
+            c + Vector3::new(s(0) * h.x, s(1) * h.y, s(2) * h.z)
+        })
+        .collect();
+    // Corner k has x = bit 0, y = bit 1, z = bit 2.
+    let tris = vec![
+        [0, 2, 1],
+        [1, 2, 3], // z−
+        [4, 5, 6],
+        [5, 7, 6], // z+
+        [0, 1, 4],
+        [1, 5, 4], // y−
+        [2, 6, 3],
+        [3, 6, 7], // y+
+        [0, 4, 2],
+        [2, 4, 6], // x−
+        [1, 3, 5],
+        [3, 7, 5], // x+
+    ];
+    (vs, tris)
+}
+
+/// A UV sphere, outward normals.
+fn sphere(c: Point3<f64>, r: f64, n_lat: u32, n_lon: u32) -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
+    use std::f64::consts::{PI, TAU};
+    let mut vs = vec![c + Vector3::new(0.0, 0.0, r)];
+    for i in 1..n_lat {
+        let th = PI * f64::from(i) / f64::from(n_lat);
+        for j in 0..n_lon {
+            let ph = TAU * f64::from(j) / f64::from(n_lon);
+            vs.push(c + r * Vector3::new(th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()));
+        }
+    }
+    vs.push(c - Vector3::new(0.0, 0.0, r));
+    let south = vs.len() as u32 - 1;
+    let ring = |i: u32, j: u32| 1 + (i - 1) * n_lon + j % n_lon;
+    let mut tris = Vec::new();
+    for j in 0..n_lon {
+        tris.push([0, ring(1, j), ring(1, j + 1)]);
+        tris.push([south, ring(n_lat - 1, j + 1), ring(n_lat - 1, j)]);
+    }
+    for i in 1..n_lat - 1 {
+        for j in 0..n_lon {
+            let (a, b, c2, d) = (
+                ring(i, j),
+                ring(i, j + 1),
+                ring(i + 1, j),
+                ring(i + 1, j + 1),
+            );
+            tris.push([a, c2, d]);
+            tris.push([a, d, b]);
+        }
+    }
+    (vs, tris)
+}
+
+fn mesh((v, t): (Vec<Point3<f64>>, Vec<[u32; 3]>)) -> Mesh {
+    Mesh::new(v, t).unwrap()
+}
+
+/// Two parts in one mesh; the triangles of the second are flagged as handle.
+fn two_parts(
+    a: (Vec<Point3<f64>>, Vec<[u32; 3]>),
+    b: (Vec<Point3<f64>>, Vec<[u32; 3]>),
+) -> GraspObject {
+    let (mut vs, mut ts) = a;
+    let off = vs.len() as u32;
+    let na = ts.len();
+    vs.extend(b.0);
+    ts.extend(b.1.into_iter().map(|t| t.map(|k| k + off)));
+    let nt = ts.len();
+    let handle = (0..nt).map(|t| t >= na).collect();
+    let grip = vec![vec![Point3::new(0.0, 0.0, 0.0), Point3::new(0.0, 0.0, 0.1)]];
+    GraspObject::new("test", Mesh::new(vs, ts).unwrap(), handle, grip).unwrap()
+}
+
+/// The camera at the origin looking along world +z (optical frame = world frame).
+fn camera(params: CameraParams) -> DepthCamera {
+    DepthCamera::new(params.check().unwrap(), Isometry3::identity())
+}
+
+/// A 4 m × 4 m plane at z = 1 m facing the camera (normal −z): it fills the 640×480 view.
+fn wall() -> Mesh {
+    mesh(quad(
+        Point3::new(0.0, 0.0, 1.0),
+        Vector3::new(2.0, 0.0, 0.0),
+        Vector3::new(0.0, -2.0, 0.0),
+    ))
+}
+
+#[test]
+fn a_wall_at_one_metre_fills_the_image_up_to_dropout_with_the_model_noise() {
+    let target = ScanTarget::from_mesh(&wall()).unwrap();
+    let n = 640.0 * 480.0;
+
+    let exact = camera(CameraParams::new().noise(false).dropout(0.0))
+        .capture(&target, &mut ChaCha8Rng::seed_from_u64(1));
+    assert_eq!(exact.len(), 640 * 480);
+    assert!(exact.points.iter().all(|p| (p.z - 1.0).abs() < 1e-6));
+    // The first and last pixels' rays through their centres.
+    let f = 525.0;
+    let first = Point3::new((0.5 - 320.0) / f, (0.5 - 240.0) / f, 1.0);
+    assert!((exact.points[0] - first).norm() < 1e-6);
+    let last = Point3::new((639.5 - 320.0) / f, (479.5 - 240.0) / f, 1.0);
+    assert!((exact.points[640 * 480 - 1] - last).norm() < 1e-6);
+
+    let cloud = camera(CameraParams::new()).capture(&target, &mut ChaCha8Rng::seed_from_u64(2));
+    // Binomial(n, 0.98) kept: within 5 standard deviations.
+    let sd = (n * 0.02 * 0.98_f64).sqrt();
+    assert!(
+        (cloud.len() as f64 - 0.98 * n).abs() < 5.0 * sd,
+        "{} points",
+        cloud.len()
+    );
+    let m = cloud.len() as f64;
+    let mean = cloud.points.iter().map(|p| p.z - 1.0).sum::<f64>() / m;
+    let var = cloud
+        .points
+        .iter()
+        .map(|p| (p.z - 1.0 - mean).powi(2))
+        .sum::<f64>()
+        / (m - 1.0);
+    // σ_z(1 m) = 1.2 mm + 1.9 mm · 0.6² = 1.884 mm.
+    let expected = 1.2e-3 + 1.9e-3 * 0.36;
+    assert!((sigma_z(1.0) - expected).abs() < 1e-15);
+    assert!(
+        (var.sqrt() / expected - 1.0).abs() < 0.02,
+        "std {} mm",
+        var.sqrt() * 1e3
+    );
+    assert!(mean.abs() < 4.0 * expected / m.sqrt(), "mean {mean}");
+    // Noise is along the rays: every point stays on its pixel's ray (x/z, y/z unchanged).
+    for p in &cloud.points {
+        let (u, v) = (p.x / p.z * f + 320.0, p.y / p.z * f + 240.0);
+        assert!((u - u.floor() - 0.5).abs() < 1e-3 && (v - v.floor() - 0.5).abs() < 1e-3);
+    }
+}
+
+#[test]
+fn quantisation_rounds_depths_to_the_step() {
+    let target = ScanTarget::from_mesh(&wall()).unwrap();
+    let cloud = camera(
+        CameraParams::new()
+            .resolution(64, 48)
+            .focal(52.5)
+            .quantisation(Some(0.004)),
+    )
+    .capture(&target, &mut ChaCha8Rng::seed_from_u64(3));
+    assert!(!cloud.is_empty());
+    for p in &cloud.points {
+        let k = p.z / 0.004;
+        assert!((k - k.round()).abs() < 1e-6, "{}", p.z);
+    }
+}
+
+/// A 0.2 m square 1 m in front of the camera whose normal is `deg` away from the reversed
+/// optical axis.
+fn tilted(deg: f64) -> ScanTarget {
+    let th = deg.to_radians();
+    let n = Vector3::new(0.0, th.sin(), -th.cos());
+    let u = Vector3::new(0.1, 0.0, 0.0);
+    let v = n.cross(&u);
+    ScanTarget::from_mesh(&mesh(quad(Point3::new(0.0, 0.0, 1.0), u, v))).unwrap()
+}
+
+#[test]
+fn grazing_returns_beyond_eighty_degrees_are_dropped() {
+    let cam = camera(CameraParams::new());
+    let seen_at_85 = cam.capture(&tilted(85.0), &mut ChaCha8Rng::seed_from_u64(4));
+    assert_eq!(seen_at_85.len(), 0);
+    let seen_at_75 = cam.capture(&tilted(75.0), &mut ChaCha8Rng::seed_from_u64(4));
+    assert!(seen_at_75.len() > 100, "{}", seen_at_75.len());
+    // Lowering the limit below 75° drops those too.
+    let strict = camera(CameraParams::new().grazing_limit_deg(70.0));
+    assert_eq!(
+        strict
+            .capture(&tilted(75.0), &mut ChaCha8Rng::seed_from_u64(4))
+            .len(),
+        0
+    );
+}
+
+#[test]
+fn a_box_hidden_behind_another_yields_no_point() {
+    let big = cuboid(Point3::new(0.0, 0.0, 1.0), Vector3::new(0.2, 0.2, 0.05));
+    let small = cuboid(Point3::new(0.0, 0.0, 1.2), Vector3::new(0.05, 0.05, 0.05));
+    let hidden = two_parts(big, small.clone());
+    let cam = camera(
+        CameraParams::new()
+            .resolution(160, 120)
+            .focal(131.25)
+            .noise(false),
+    );
+    let cloud = cam.capture(
+        &ScanTarget::from_object(&hidden).unwrap(),
+        &mut ChaCha8Rng::seed_from_u64(5),
+    );
+    assert!(cloud.len() > 1000);
+    assert!(cloud.handle.iter().all(|&h| !h));
+    // Only the big box's front face (z = 0.95, triangles 0 and 1) is visible.
+    assert!(cloud.triangles.iter().all(|&t| t < 2));
+    assert!(cloud.points.iter().all(|p| (p.z - 0.95).abs() < 1e-6));
+
+    // Control: the same small box beside the big one is seen and labelled.
+    let beside = cuboid(Point3::new(0.3, 0.0, 1.2), Vector3::new(0.05, 0.05, 0.05));
+    let both = two_parts(
+        cuboid(Point3::new(0.0, 0.0, 1.0), Vector3::new(0.2, 0.2, 0.05)),
+        beside,
+    );
+    let target = ScanTarget::from_object(&both).unwrap();
+    let cloud = cam.capture(&target, &mut ChaCha8Rng::seed_from_u64(5));
+    let on_handle = cloud.handle.iter().filter(|&&h| h).count();
+    assert!(on_handle > 50, "{on_handle}");
+    // Every point lies on the triangle it is labelled with, and the label follows the triangle.
+    for ((p, &t), &h) in cloud.points.iter().zip(&cloud.triangles).zip(&cloud.handle) {
+        let [a, b, c] = both.mesh.triangle(t as usize);
+        let n = both.mesh.triangle_normal(t as usize);
+        assert!((p - a).dot(&n).abs() < 1e-5);
+        let inside = |x: Point3<f64>, y: Point3<f64>| (y - x).cross(&(p - x)).dot(&n) >= -1e-6;
+        assert!(inside(a, b) && inside(b, c) && inside(c, a));
+        assert_eq!(h, both.handle[t as usize]);
+    }
+}
+
+#[test]
+fn a_sphere_is_sampled_on_its_surface_from_every_ring_view() {
+    let c = Point3::new(0.0, 0.0, 0.1);
+    let r = 0.1;
+    let m = mesh(sphere(c, r, 24, 48));
+    let target = ScanTarget::from_mesh(&m).unwrap();
+    let params = CameraParams::new()
+        .resolution(160, 120)
+        .focal(131.25)
+        .noise(false)
+        .check()
+        .unwrap();
+    let views = DepthCamera::ring(params, c, 8, 30f64.to_radians(), 0.8).unwrap();
+    assert_eq!(views.len(), 8);
+    // The chordal sagitta of the tessellation bounds how far inside the points may lie.
+    let inner = r * (std::f64::consts::PI / 24.0).cos();
+    for cam in &views {
+        let eye = cam.position();
+        assert!(((eye - c).norm() - 0.8).abs() < 1e-12);
+        assert!(((eye.z - c.z) / 0.8 - 0.5).abs() < 1e-12);
+        let cloud = cam.capture(&target, &mut ChaCha8Rng::seed_from_u64(6));
+        assert!(cloud.len() > 500, "{}", cloud.len());
+        for p in &cloud.points {
+            let d = (p - c).norm();
+            assert!(d <= r + 1e-6 && d >= inner - 1e-6, "{d}");
+            // Only the half facing the camera is seen.
+            assert!((p - c).dot(&(eye - c)) > 0.0);
+        }
+    }
+}
+
+#[test]
+fn captures_are_reproducible_for_a_seed_whatever_the_thread_count() {
+    let m = mesh(sphere(Point3::new(0.0, 0.0, 0.8), 0.2, 16, 32));
+    let target = ScanTarget::from_mesh(&m).unwrap();
+    let cam = camera(CameraParams::new().resolution(200, 150).focal(164.0));
+    let a = cam.capture(&target, &mut ChaCha8Rng::seed_from_u64(9));
+    let b = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap()
+        .install(|| cam.capture(&target, &mut ChaCha8Rng::seed_from_u64(9)));
+    assert_eq!(a, b);
+    let c = cam.capture(&target, &mut ChaCha8Rng::seed_from_u64(10));
+    assert_ne!(a.points, c.points);
+}
+
+#[test]
+fn invalid_camera_parameters_are_errors() {
+    assert!(CameraParams::new().resolution(0, 480).check().is_err());
+    assert!(CameraParams::new().focal(0.0).check().is_err());
+    assert!(CameraParams::new().focal(f64::NAN).check().is_err());
+    assert!(
+        CameraParams::new()
+            .principal_point(f64::INFINITY, 0.0)
+            .check()
+            .is_err()
+    );
+    assert!(CameraParams::new().dropout(1.0).check().is_err());
+    assert!(CameraParams::new().dropout(-0.1).check().is_err());
+    assert!(CameraParams::new().grazing_limit_deg(0.0).check().is_err());
+    assert!(CameraParams::new().grazing_limit_deg(91.0).check().is_err());
+    assert!(CameraParams::new().quantisation(Some(0.0)).check().is_err());
+    let p = CameraParams::new().check().unwrap();
+    assert_eq!((p.width(), p.height(), p.focal()), (640, 480, 525.0));
+    assert_eq!(p.principal_point(), (320.0, 240.0));
+    assert!((p.cos_grazing() - 80f64.to_radians().cos()).abs() < 1e-15);
+    let wall = wall();
+    assert!(ScanTarget::new(&wall, &[true]).is_err());
+    assert!(DepthCamera::ring(p, Point3::origin(), 0, 0.5, 0.8).is_err());
+}
