@@ -23,6 +23,24 @@ pub enum EnvError {
     /// An error from the graph layer.
     #[error(transparent)]
     Graph(#[from] GraphError),
+    /// A malformed input file.
+    #[error("{file}{}: expected {expected}", .line.map(|l| format!(":{l}")).unwrap_or_default())]
+    Parse {
+        /// The file, as given.
+        file: String,
+        /// The 1-based line, for line-oriented text formats.
+        line: Option<usize>,
+        /// What was expected there.
+        expected: String,
+    },
+    /// A file that could not be read.
+    #[error("{file}: {message}")]
+    Io {
+        /// The file, as given.
+        file: String,
+        /// The operating system's message.
+        message: String,
+    },
 }
 
 impl EnvError {

@@ -3,4 +3,5 @@
 mod garnet;
 mod grasp_camera;
 mod gridworld;
+mod grasp_objects;
 mod smoothness;

@@ -148,7 +148,7 @@ impl GraspObject {
                 ));
             }
         }
-        if handle.iter().any(|&h| h) != !grip.is_empty() {
+        if handle.iter().any(|&h| h) == grip.is_empty() {
             return Err(EnvError::param(
                 "grip",
                 grip.len(),

@@ -18,3 +18,4 @@ pub use camera::{
 // cloud re-exports
 // hand re-exports
 // objects re-exports
+pub use objects::load_object;
