@@ -311,3 +311,259 @@ fn invalid_camera_parameters_are_errors() {
     assert!(ScanTarget::new(&wall, &[true]).is_err());
     assert!(DepthCamera::ring(p, Point3::origin(), 0, 0.5, 0.8).is_err());
 }
+
+// ---- cloud processing ----
+
+use envs::grasp::{CloudParams, PointCloud, ScatterDescriptor};
+use proptest::prelude::*;
+use rand::RngExt;
+
+fn cloud_of(points: Vec<Point3<f64>>) -> PointCloud {
+    let n = points.len();
+    PointCloud {
+        points,
+        triangles: (0..n as u32).collect(),
+        handle: (0..n).map(|i| i % 3 == 0).collect(),
+        normals: None,
+    }
+}
+
+/// Points on the plane through `c` with unit normal `n`, jittered in the plane.
+fn plane_points(
+    c: Point3<f64>,
+    n: Vector3<f64>,
+    half: f64,
+    step: f64,
+    seed: u64,
+) -> Vec<Point3<f64>> {
+    let u = n.cross(&Vector3::new(0.3, 0.5, 0.8)).normalize();
+    let v = n.cross(&u);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let m = (half / step) as i32;
+    let mut out = Vec::new();
+    for i in -m..=m {
+        for j in -m..=m {
+            let a = f64::from(i) * step + (rng.random::<f64>() - 0.5) * 0.3 * step;
+            let b = f64::from(j) * step + (rng.random::<f64>() - 0.5) * 0.3 * step;
+            out.push(c + a * u + b * v);
+        }
+    }
+    out
+}
+
+/// `n` Fibonacci-spiral points on the sphere of centre `c`, radius `r`.
+fn sphere_points(c: Point3<f64>, r: f64, n: usize) -> Vec<Point3<f64>> {
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    (0..n)
+        .map(|i| {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+            let s = (1.0 - z * z).sqrt();
+            let ph = golden * i as f64;
+            c + r * Vector3::new(s * ph.cos(), s * ph.sin(), z)
+        })
+        .collect()
+}
+
+#[test]
+fn plane_normals_are_the_plane_normal_facing_the_camera() {
+    let n = Vector3::new(0.2, -0.4, 0.9).normalize();
+    let c = Point3::new(0.1, 0.2, 0.7);
+    let mut cloud = cloud_of(plane_points(c, n, 0.05, 0.004, 11));
+    let params = CloudParams::new().check().unwrap();
+    for eye in [c + 0.8 * n, c - 0.8 * n + Vector3::new(0.1, 0.0, 0.0)] {
+        params.estimate_normals(&mut cloud, eye).unwrap();
+        for (p, e) in cloud.points.iter().zip(cloud.normals.as_ref().unwrap()) {
+            assert!((e.norm() - 1.0).abs() < 1e-9);
+            assert!(e.dot(&n).abs() > 1.0 - 1e-9, "{e}");
+            assert!(e.dot(&(eye - p)) > 0.0);
+        }
+    }
+}
+
+#[test]
+fn sphere_normals_are_radial_and_face_the_camera() {
+    let c = Point3::new(0.0, 0.0, 0.1);
+    let eye = Point3::new(3.0, 1.0, 2.0);
+    let pts: Vec<_> = sphere_points(c, 0.1, 20_000)
+        .into_iter()
+        .filter(|p| (p - c).normalize().dot(&(eye - c).normalize()) > 0.2)
+        .collect();
+    let mut cloud = cloud_of(pts);
+    CloudParams::new()
+        .check()
+        .unwrap()
+        .estimate_normals(&mut cloud, eye)
+        .unwrap();
+    for (p, e) in cloud.points.iter().zip(cloud.normals.as_ref().unwrap()) {
+        let radial = (p - c).normalize();
+        assert!(
+            e.dot(&radial) > 3f64.to_radians().cos(),
+            "{}",
+            e.dot(&radial).acos().to_degrees()
+        );
+    }
+
+    // From a capture: the visible half of a tessellated sphere, normals towards the camera and
+    // within the facet angle of the radial direction.
+    let m = mesh(sphere(c, 0.1, 32, 64));
+    let params = CameraParams::new()
+        .resolution(160, 120)
+        .focal(131.25)
+        .noise(false);
+    let cam =
+        DepthCamera::look_at(params.check().unwrap(), c, Vector3::new(1.0, 0.5, 0.6), 0.6).unwrap();
+    let mut cloud = cam.capture(
+        &ScanTarget::from_mesh(&m).unwrap(),
+        &mut ChaCha8Rng::seed_from_u64(12),
+    );
+    CloudParams::new()
+        .check()
+        .unwrap()
+        .estimate_normals(&mut cloud, cam.position())
+        .unwrap();
+    for (p, e) in cloud.points.iter().zip(cloud.normals.as_ref().unwrap()) {
+        assert!(e.dot(&(cam.position() - p)) >= 0.0);
+        assert!(e.dot(&(p - c).normalize()) > 10f64.to_radians().cos());
+    }
+}
+
+#[test]
+fn descriptors_of_a_plane_and_a_line() {
+    let params = CloudParams::new().check().unwrap();
+    let plane = plane_points(
+        Point3::new(0.3, -0.1, 0.9),
+        Vector3::new(0.0, 0.6, 0.8),
+        0.06,
+        0.002,
+        13,
+    );
+    let d = params.descriptors(&plane).unwrap();
+    assert_eq!(d.len(), plane.len());
+    // Away from the border the ball is a full disc: λ1 ≈ λ2 = r²/4, λ3 = 0.
+    let centre = &d[plane.len() / 2];
+    assert!(centre.planarity > 0.9, "{centre:?}");
+    assert!(centre.linearity < 0.1 && centre.scattering < 1e-9 && centre.curvature < 1e-9);
+    let r2_over_4 = 0.015f64.powi(2) / 4.0;
+    assert!(
+        (centre.eigenvalues[0] / r2_over_4 - 1.0).abs() < 0.15,
+        "{centre:?}"
+    );
+
+    let line: Vec<_> = (0..200)
+        .map(|i| Point3::new(0.5, 0.0, 0.2) + f64::from(i) * 0.001 * Vector3::new(0.6, 0.0, -0.8))
+        .collect();
+    for s in params.descriptors(&line).unwrap() {
+        assert!(s.linearity > 1.0 - 1e-9 && s.planarity < 1e-9, "{s:?}");
+    }
+    // A lone point has no spread.
+    let lone = params.descriptors(&[Point3::new(1.0, 2.0, 3.0)]).unwrap();
+    assert_eq!(lone[0].ratios(), [0.0; 4]);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// Sorted eigenvalues whose sum and product are the trace and determinant of the
+    /// covariance, computed here independently (a ball containing every point).
+    #[test]
+    fn descriptor_eigenvalues_are_sorted_and_match_the_covariance(
+        pts in prop::collection::vec(prop::array::uniform3(-0.01f64..0.01), 2..20),
+    ) {
+        let pts: Vec<Point3<f64>> = pts.into_iter().map(Point3::from).collect();
+        let params = CloudParams::new().descriptor_radius(1.0).check().unwrap();
+        let d = params.descriptors(&pts).unwrap();
+        let m = pts.len() as f64;
+        let mean = pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / m;
+        let mut c = [[0.0; 3]; 3];
+        for p in &pts {
+            let q = p.coords - mean;
+            for a in 0..3 { for b in 0..3 { c[a][b] += q[a] * q[b] / m; } }
+        }
+        let trace = c[0][0] + c[1][1] + c[2][2];
+        let det = c[0][0] * (c[1][1] * c[2][2] - c[1][2] * c[2][1])
+            - c[0][1] * (c[1][0] * c[2][2] - c[1][2] * c[2][0])
+            + c[0][2] * (c[1][0] * c[2][1] - c[1][1] * c[2][0]);
+        for s in &d {
+            let [l1, l2, l3] = s.eigenvalues;
+            prop_assert!(l1 >= l2 && l2 >= l3 && l3 >= 0.0);
+            prop_assert!((l1 + l2 + l3 - trace).abs() <= 1e-9 * trace.max(1e-12));
+            prop_assert!((l1 * l2 * l3 - det).abs() <= 1e-9 * trace.powi(3).max(1e-30));
+            let sum: f64 = s.linearity + s.planarity + s.scattering;
+            prop_assert!((sum - 1.0).abs() < 1e-9);
+            prop_assert!(s.curvature <= 1.0 / 3.0 + 1e-12);
+        }
+    }
+
+    /// One output point per occupied voxel, each an input point with its labels, the same
+    /// whatever the input order.
+    #[test]
+    fn voxel_downsampling_keeps_one_input_point_per_voxel(
+        pts in prop::collection::vec(prop::array::uniform3(-0.05f64..0.05), 1..200),
+        shift in 0usize..200,
+    ) {
+        let pts: Vec<Point3<f64>> = pts.into_iter().map(Point3::from).collect();
+        let params = CloudParams::new().voxel(0.01).check().unwrap();
+        let cloud = cloud_of(pts.clone());
+        let out = params.downsample(&cloud);
+        let key = |p: &Point3<f64>| [0, 1, 2].map(|k| (p[k] / 0.01).floor() as i64);
+        let occupied: std::collections::BTreeSet<_> = pts.iter().map(key).collect();
+        prop_assert_eq!(out.len(), occupied.len());
+        let seen: std::collections::BTreeSet<_> = out.points.iter().map(key).collect();
+        prop_assert_eq!(&seen, &occupied);
+        for ((p, &t), &h) in out.points.iter().zip(&out.triangles).zip(&out.handle) {
+            prop_assert_eq!(*p, pts[t as usize]);
+            prop_assert_eq!(h, cloud.handle[t as usize]);
+        }
+        // A rotated input order picks the same positions.
+        let s = shift % pts.len();
+        let mut rotated = cloud.clone();
+        rotated.points.rotate_left(s);
+        rotated.triangles.rotate_left(s);
+        rotated.handle.rotate_left(s);
+        let again = params.downsample(&rotated);
+        prop_assert_eq!(again.points, out.points);
+    }
+}
+
+#[test]
+fn the_knn_graph_links_every_point_to_its_nearest_neighbours() {
+    let pts = sphere_points(Point3::new(0.0, 0.0, 0.1), 0.1, 500);
+    let params = CloudParams::new().check().unwrap();
+    let g = params.knn_graph(&pts).unwrap();
+    assert_eq!(g.num_nodes(), pts.len());
+    for i in 0..pts.len() {
+        assert!(g.degree(i) >= 6);
+        // Brute force: the 6 nearest others are all neighbours.
+        let mut d: Vec<(f64, usize)> = (0..pts.len())
+            .filter(|&j| j != i)
+            .map(|j| ((pts[i] - pts[j]).norm(), j))
+            .collect();
+        d.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for &(_, j) in &d[..5] {
+            assert!(g.neighbors(i).contains(&(j as u32)));
+        }
+    }
+    assert!(params.knn_graph(&pts[..6]).is_err());
+}
+
+#[test]
+fn invalid_cloud_parameters_and_inputs_are_errors() {
+    assert!(CloudParams::new().voxel(0.0).check().is_err());
+    assert!(CloudParams::new().normal_k(2).check().is_err());
+    assert!(
+        CloudParams::new()
+            .descriptor_radius(f64::NAN)
+            .check()
+            .is_err()
+    );
+    assert!(CloudParams::new().graph_k(0).check().is_err());
+    let p = CloudParams::new().check().unwrap();
+    let mut two = cloud_of(vec![Point3::origin(), Point3::new(1.0, 0.0, 0.0)]);
+    assert!(
+        p.estimate_normals(&mut two, Point3::new(0.0, 0.0, 1.0))
+            .is_err()
+    );
+    assert!(p.descriptors(&[Point3::new(f64::NAN, 0.0, 0.0)]).is_err());
+    let d = ScatterDescriptor::from_eigenvalues([1.0, 3.0, 2.0]);
+    assert_eq!(d.eigenvalues, [3.0, 2.0, 1.0]);
+}

@@ -16,6 +16,7 @@ pub use camera::{
     ValidCameraParams, sigma_z,
 };
 // cloud re-exports
+pub use cloud::{CloudParams, ScatterDescriptor, ValidCloudParams};
 // hand re-exports
 // objects re-exports
 pub use objects::load_object;
