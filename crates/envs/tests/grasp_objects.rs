@@ -394,3 +394,138 @@ fn malformed_ply_and_dispatch_are_typed_errors() {
     ]);
     assert_parse(r, "obj.object.toml", Some(2));
 }
+
+/// Each undirected edge is shared by exactly two triangles, which traverse it in opposite
+/// directions (a closed, consistently oriented surface).
+fn assert_watertight(tris: &[[u32; 3]]) {
+    let mut directed = std::collections::HashMap::new();
+    for t in tris {
+        for k in 0..3 {
+            *directed.entry((t[k], t[(k + 1) % 3])).or_insert(0usize) += 1;
+        }
+    }
+    for (&(a, b), &count) in &directed {
+        assert_eq!(count, 1, "edge {a}→{b} traversed {count} times");
+        assert_eq!(directed.get(&(b, a)), Some(&1), "edge {a}→{b} has no twin");
+    }
+}
+
+/// Signed volume by the divergence theorem, `V = Σ_t a·(b×c)/6`: positive for outward normals.
+fn volume(o: &envs::grasp::GraspObject, handle: bool) -> f64 {
+    (0..o.handle.len())
+        .filter(|&t| o.handle[t] == handle)
+        .map(|t| {
+            let [a, b, c] = o.mesh.triangle(t);
+            a.coords.dot(&b.coords.cross(&c.coords)) / 6.0
+        })
+        .sum()
+}
+
+#[test]
+fn procedural_mugs_are_watertight_exact_and_deterministic() {
+    use envs::grasp::MugShape;
+    use rand::SeedableRng;
+    use rand::rngs::ChaCha8Rng;
+    for seed in 0..5 {
+        let shape = MugShape::random(&mut ChaCha8Rng::seed_from_u64(seed));
+        let o = shape.build().unwrap();
+        assert_eq!(
+            o,
+            MugShape::random(&mut ChaCha8Rng::seed_from_u64(seed))
+                .build()
+                .unwrap()
+        );
+        let body: Vec<[u32; 3]> = (0..o.handle.len())
+            .filter(|&t| !o.handle[t])
+            .map(|t| o.mesh.triangles()[t])
+            .collect();
+        let tube: Vec<[u32; 3]> = (0..o.handle.len())
+            .filter(|&t| o.handle[t])
+            .map(|t| o.mesh.triangles()[t])
+            .collect();
+        assert_watertight(&body);
+        assert_watertight(&tube);
+        // Exact volumes of the polygonal solids, independent of the mesh: an n-gon of
+        // circumradius ρ has area (n/2)·sin(2π/n)·ρ²; the cup is the outer prism less the inner
+        // one, the mitred tube is its section's area times the centreline's length.
+        let ngon = |n: usize, rho: f64| {
+            n as f64 / 2.0 * (std::f64::consts::TAU / n as f64).sin() * rho * rho
+        };
+        let (r, h, t) = (shape.radius, shape.height, shape.wall);
+        let cup = ngon(shape.segments, 1.0) * (r * r * h - (r - t) * (r - t) * (h - t));
+        assert!(
+            (volume(&o, false) - cup).abs() < 1e-12,
+            "{} vs {cup}",
+            volume(&o, false)
+        );
+        // Centreline: two arms from mid-wall to the corners, two polygonal corners, the grip.
+        let rc = shape.corner_radius;
+        let arm = shape.radius + shape.reach - rc - (shape.radius - shape.wall / 2.0);
+        let m = shape.corner_segments as f64;
+        let corner = m * 2.0 * rc * (std::f64::consts::FRAC_PI_4 / m).sin();
+        let grip = shape.span - 2.0 * rc;
+        let length = 2.0 * arm + 2.0 * corner + grip;
+        let tube_v = ngon(shape.tube_segments, shape.tube_radius) * length;
+        assert!(
+            (volume(&o, true) - tube_v).abs() < 1e-12,
+            "{} vs {tube_v}",
+            volume(&o, true)
+        );
+        // The grip is the straight (vertical) part of the handle: its ends are centres of tube
+        // sections, each at distance exactly `tube_radius` from the grip's line (a mitred
+        // section, seen along the straight piece, is the circular section).
+        assert_eq!(o.grip.len(), 1);
+        let [g0, g1] = [o.grip[0][0], o.grip[0][1]];
+        assert!(((g0 - g1).norm() - grip).abs() < 1e-15 && g0.x == g1.x && g0.y == g1.y);
+        for p in [g0, g1] {
+            let ring = o
+                .mesh
+                .vertices()
+                .iter()
+                .filter(|v| {
+                    let off = (v.x - p.x).hypot(v.y - p.y);
+                    (off - shape.tube_radius).abs() < 1e-12
+                        && (v.z - p.z).abs() <= shape.tube_radius
+                })
+                .count();
+            assert_eq!(
+                ring, shape.tube_segments,
+                "a section of the tube surrounds {p}"
+            );
+        }
+    }
+    let a = MugShape::random(&mut ChaCha8Rng::seed_from_u64(1));
+    assert_ne!(a, MugShape::random(&mut ChaCha8Rng::seed_from_u64(2)));
+    // Invalid shapes are errors, not meshes.
+    for bad in [
+        MugShape {
+            wall: a.radius,
+            ..a.clone()
+        },
+        MugShape {
+            corner_radius: a.span,
+            ..a.clone()
+        },
+        MugShape {
+            tube_radius: a.corner_radius,
+            ..a.clone()
+        },
+        MugShape {
+            span: 2.0 * a.height,
+            ..a.clone()
+        },
+        MugShape {
+            radius: f64::NAN,
+            ..a.clone()
+        },
+        MugShape {
+            segments: 2,
+            ..a.clone()
+        },
+    ] {
+        assert!(
+            matches!(bad.build(), Err(EnvError::InvalidParameter { .. })),
+            "{bad:?}"
+        );
+    }
+}

@@ -1,1 +1,625 @@
-//! Grasp: hand.
+//! The Barrett hand (DESIGN.md §5, paper §5.2): kinematics, the 30 finger points, the palm disc,
+//! hand poses from an approach, and the closing simulation against a point cloud that yields
+//! the 30 binary collision features of the grasp MDP's reward R2.
+//!
+//! # The palm frame and the choices the published numbers leave open
+//!
+//! Origin at the centre of the palm face, `+z` the approach direction (the fingers point along
+//! `+z` when the hand is open), `+y` from the spread axes towards where fingers 1 and 2 stand at
+//! spread 0, `x = y × z`. Lengths are in metres, angles in radians.
+//!
+//! * **Spread.** The spread axes of fingers 1 and 2 are parallel to `z` through `(±25, 0, 0)` mm.
+//!   Each carries a 50 mm knuckle link in the palm plane whose outward direction is
+//!   `u₁ = (sin s, cos s, 0)` for finger 1 (at `x = +25` mm) and `u₂ = (−sin s, cos s, 0)` for
+//!   finger 2, so the two turn symmetrically. The proximal joint sits at the knuckle link's end,
+//!   in the palm plane: `(±25 mm, 0, 0) + 50 mm · uᵢ`. Finger 3 is fixed: its proximal joint is at
+//!   `(0, −50, 0)` mm and its outward direction is `u₃ = (0, −1, 0)`. Hence spread 0 puts fingers
+//!   1 and 2 side by side at `y = +50` mm, both opposing finger 3 at `y = −50` mm (the default
+//!   grasp of DESIGN.md §5); spread 90° makes fingers 1 and 2 oppose each other; spread 180°
+//!   brings them beside finger 3. The joints lie in the palm plane: the real knuckles stand a
+//!   little above the palm face, a few millimetres we leave out rather than guess.
+//! * **Closing direction.** Every finger closes inwards, in the plane spanned by `z` and its
+//!   `uᵢ` through its proximal joint: a link at angle `ψ` from `+z` points along
+//!   `cos ψ · z − sin ψ · uᵢ`, so closing moves the fingertips towards the palm's axis and the
+//!   opposing finger(s).
+//! * **Joint angles.** The proximal link is at angle `θ ∈ [0, 140°]` (0 = straight along the
+//!   approach). The distal joint angle `φ ∈ [0, 48°]` is measured relative to the proximal link
+//!   *on top of* the fixed 42° bend of the distal link, so the distal link is at angle
+//!   `θ + 42° + φ` from `+z`: the open hand (θ = φ = 0) has its fingertips bent 42° inwards, as
+//!   the real hand has, and full closure of the coupled drive (θ = 140°, φ = 46.7°) stays within
+//!   the 48° limit.
+//! * **Coupling and breakaway.** While closing, `φ = θ/3`. When the proximal link is blocked
+//!   (one of its points touches) or reaches its limit, it stops and the distal link closes
+//!   alone up to its limit or its own contact. When the distal link touches first, the whole
+//!   finger stops (the distal link cannot move, and the coupled drive stalls).
+//!
+//! # Finger points and contacts
+//!
+//! Each finger carries 10 points spaced 12 mm apart along its centreline, `(k + 1) · 12` mm from
+//! the proximal joint for `k = 0..10` (the 120 mm of proximal + distal link): 5 on the proximal
+//! link (12 … 60 mm), 5 on the distal link (2 … 50 mm past the distal joint, the last one the
+//! fingertip). The 30 points are ordered finger-major: finger 1's points `0..10`, finger 2's
+//! `10..20`, finger 3's `20..30`, each from the base to the tip. A finger point is in contact
+//! when a cloud point lies within the contact distance of it; the default, 6 mm, is half the
+//! point spacing, so the balls around the points cover the whole centreline past the first
+//! 6 mm and no cloud point on a link's path slips between two of its points. The 25 × 21 mm
+//! cross-section of the real fingers is not modelled beyond that.
+
+use std::f64::consts::{PI, TAU};
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+
+use crate::error::EnvError;
+
+/// Number of points on each finger.
+pub const POINTS_PER_FINGER: usize = 10;
+/// Number of finger points of the hand (and of binary collision features).
+pub const FINGER_POINTS: usize = 3 * POINTS_PER_FINGER;
+/// Number of points on the proximal link of a finger (the rest are on the distal link).
+const PROXIMAL_POINTS: usize = 5;
+/// Slack on the contact distance when reading contacts off a final configuration: the analytic
+/// sweep stops with a point exactly at (or, for coupled distal points, up to 0.1 µm beyond) the
+/// contact distance, and rounding must not drop that contact.
+const CONTACT_SLACK: f64 = 1e-6;
+/// The coupled-distal sweep stops advancing when the gap to contact is below this (metres).
+const ADVANCE_TOLERANCE: f64 = 1e-7;
+
+/// The hand's dimensions and limits (metres, radians); defaults are the Barrett BH8 numbers of
+/// DESIGN.md §5. Check with [`HandParams::check`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HandParams {
+    /// Distance of the spread axes of fingers 1 and 2 from the palm's centre line (25 mm).
+    pub spread_axis_offset: f64,
+    /// Knuckle link length, from a spread axis to its proximal joint (50 mm).
+    pub knuckle_length: f64,
+    /// Distance of finger 3's proximal joint from the palm centre, along `−y` (50 mm).
+    pub finger3_offset: f64,
+    /// Proximal link length (70 mm).
+    pub proximal_length: f64,
+    /// Distal link length (50 mm).
+    pub distal_length: f64,
+    /// Fixed inward bend of the distal link at distal joint angle 0 (42°).
+    pub distal_bend: f64,
+    /// Upper spread limit (180°); the lower one is 0.
+    pub spread_max: f64,
+    /// Upper proximal joint limit (140°); the lower one is 0.
+    pub proximal_max: f64,
+    /// Upper distal joint limit relative to the proximal link (48°); the lower one is 0.
+    pub distal_max: f64,
+    /// Palm disc radius (44.5 mm, the palm's ≈ Ø 89 mm).
+    pub palm_radius: f64,
+    /// A finger point touches the cloud when a cloud point is within this distance (6 mm, half
+    /// the 12 mm point spacing; see the module documentation).
+    pub contact_distance: f64,
+}
+
+impl Default for HandParams {
+    fn default() -> Self {
+        HandParams {
+            spread_axis_offset: 0.025,
+            knuckle_length: 0.050,
+            finger3_offset: 0.050,
+            proximal_length: 0.070,
+            distal_length: 0.050,
+            distal_bend: 42f64.to_radians(),
+            spread_max: PI,
+            proximal_max: 140f64.to_radians(),
+            distal_max: 48f64.to_radians(),
+            palm_radius: 0.0445,
+            contact_distance: 0.006,
+        }
+    }
+}
+
+impl HandParams {
+    /// Validates the parameters. Errors: a non-finite or non-positive length; a limit outside
+    /// `(0, π]`; a distal bend outside `[0, π)`; a distal limit below a third of the proximal
+    /// one (the coupling `φ = θ/3` must stay within it).
+    pub fn check(&self) -> Result<BarrettHand, EnvError> {
+        let lengths = [
+            ("spread_axis_offset", self.spread_axis_offset),
+            ("knuckle_length", self.knuckle_length),
+            ("finger3_offset", self.finger3_offset),
+            ("proximal_length", self.proximal_length),
+            ("distal_length", self.distal_length),
+            ("palm_radius", self.palm_radius),
+            ("contact_distance", self.contact_distance),
+        ];
+        for (name, v) in lengths {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(EnvError::param(name, v, "must be a positive finite length"));
+            }
+        }
+        for (name, v) in [
+            ("spread_max", self.spread_max),
+            ("proximal_max", self.proximal_max),
+            ("distal_max", self.distal_max),
+        ] {
+            if !(v > 0.0 && v <= PI) {
+                return Err(EnvError::param(name, v, "a joint limit must lie in (0, π]"));
+            }
+        }
+        if !(self.distal_bend >= 0.0 && self.distal_bend < PI) {
+            return Err(EnvError::param(
+                "distal_bend",
+                self.distal_bend,
+                "must lie in [0, π)",
+            ));
+        }
+        if self.distal_max < self.proximal_max / 3.0 {
+            return Err(EnvError::param(
+                "distal_max",
+                self.distal_max,
+                format!(
+                    "below proximal_max / 3 = {}: the coupled distal angle would leave its range",
+                    self.proximal_max / 3.0
+                ),
+            ));
+        }
+        Ok(BarrettHand { params: *self })
+    }
+}
+
+/// The two joint angles of one finger (radians): the proximal angle `θ` from the approach
+/// direction and the distal angle `φ` relative to the proximal link, on top of the fixed bend.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FingerJoints {
+    /// Proximal joint angle, `0 ≤ θ ≤ proximal_max`.
+    pub proximal: f64,
+    /// Distal joint angle relative to the proximal link, `0 ≤ φ ≤ distal_max`.
+    pub distal: f64,
+}
+
+/// The palm as a disc, in the palm frame: centred at the origin, normal `+z`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Palm {
+    /// Disc radius.
+    pub radius: f64,
+}
+
+impl Palm {
+    /// Euclidean distance from a point (palm frame) to the disc.
+    pub fn distance(&self, p: &Point3<f64>) -> f64 {
+        let radial = (p.x.hypot(p.y) - self.radius).max(0.0);
+        radial.hypot(p.z)
+    }
+}
+
+/// A validated Barrett hand (from [`HandParams::check`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BarrettHand {
+    params: HandParams,
+}
+
+/// The closing simulation's outcome.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Closing {
+    /// Final joint angles of fingers 1, 2, 3.
+    pub joints: [FingerJoints; 3],
+    /// The 30 binary collision features: finger point `k` (order of
+    /// [`BarrettHand::finger_points`]) lies within the contact distance of a cloud point.
+    pub contacts: [bool; FINGER_POINTS],
+    /// Finger `i` (0-based: fingers 1, 2, 3) has at least one point in contact.
+    pub finger_touches: [bool; 3],
+}
+
+/// A point cloud prepared for closing simulations: its k-d tree is built once and serves every
+/// closing against it.
+#[derive(Debug)]
+pub struct ClosingCloud {
+    points: Vec<Point3<f64>>,
+    tree: Option<ImmutableKdTree<f64, 3>>,
+}
+
+impl ClosingCloud {
+    /// Builds the k-d tree over `points` (any frame; hand poses must map into the same frame).
+    /// Errors: a non-finite coordinate, or a failure of the k-d tree build.
+    pub fn new(points: &[Point3<f64>]) -> Result<ClosingCloud, EnvError> {
+        if let Some((i, p)) = points
+            .iter()
+            .enumerate()
+            .find(|(_, p)| !p.coords.iter().all(|x| x.is_finite()))
+        {
+            return Err(EnvError::param(
+                "points",
+                format!("{p} at index {i}"),
+                "cloud coordinates must be finite",
+            ));
+        }
+        if points.is_empty() {
+            return Ok(ClosingCloud {
+                points: Vec::new(),
+                tree: None,
+            });
+        }
+        let rows: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
+        let tree = ImmutableKdTree::new_from_slice(&rows)
+            .map_err(|e| EnvError::param("points", rows.len(), format!("k-d tree: {e}")))?;
+        Ok(ClosingCloud {
+            points: points.to_vec(),
+            tree: Some(tree),
+        })
+    }
+
+    /// Distance from `p` to the nearest cloud point (`+∞` for an empty cloud).
+    fn nearest_distance(&self, p: &Point3<f64>) -> f64 {
+        match &self.tree {
+            None => f64::INFINITY,
+            Some(tree) => tree
+                .query(&[p.x, p.y, p.z])
+                .nearest_one::<SquaredEuclidean<f64>>()
+                .execute()
+                .distance
+                .sqrt(),
+        }
+    }
+}
+
+/// A cloud point in a finger's plane coordinates: `(a, b)` in the plane with the link direction
+/// at angle `ψ` being `(cos ψ, sin ψ)`, and the squared out-of-plane offset.
+#[derive(Debug, Clone, Copy)]
+struct PlanePoint {
+    a: f64,
+    b: f64,
+    h2: f64,
+}
+
+/// The first angle in `[lo, hi]` at which a point rotating on a circle of radius `s` about the
+/// origin (at angle `ψ`: position `s (cos ψ, sin ψ)`) comes within `c` of the point at polar
+/// coordinates `(ρ, α)` and squared out-of-plane offset `h2`.
+///
+/// `|P(ψ) − q|² = s² + ρ² + h2 − 2 s ρ cos(ψ − α) ≤ c²  ⇔  cos(ψ − α) ≥ κ`, with
+/// `κ = (s² + ρ² + h2 − c²) / (2 s ρ)`: contact on the arc `|ψ − α| ≤ acos κ` (mod 2π).
+fn circle_entry(s: f64, rho: f64, alpha: f64, h2: f64, c: f64, lo: f64, hi: f64) -> Option<f64> {
+    let num = s * s + rho * rho + h2 - c * c;
+    if rho <= 0.0 {
+        // On the axis: the distance does not change with ψ.
+        return (num <= 0.0).then_some(lo);
+    }
+    let kappa = num / (2.0 * s * rho);
+    if kappa > 1.0 {
+        return None;
+    }
+    let delta = kappa.max(-1.0).acos();
+    let off = (lo - alpha + PI).rem_euclid(TAU) - PI;
+    if off.abs() <= delta {
+        return Some(lo);
+    }
+    let entry = lo + (alpha - delta - lo).rem_euclid(TAU);
+    (entry <= hi).then_some(entry)
+}
+
+impl BarrettHand {
+    /// The parameters the hand was checked from.
+    pub fn params(&self) -> &HandParams {
+        &self.params
+    }
+
+    /// The palm disc.
+    pub fn palm(&self) -> Palm {
+        Palm {
+            radius: self.params.palm_radius,
+        }
+    }
+
+    /// The coupled joint angles of the closing drive at proximal angle `proximal`:
+    /// `φ = θ / 3`. Errors: `proximal` outside `[0, proximal_max]`.
+    pub fn coupled(&self, proximal: f64) -> Result<FingerJoints, EnvError> {
+        self.check_angle("proximal", proximal, self.params.proximal_max)?;
+        Ok(FingerJoints {
+            proximal,
+            distal: proximal / 3.0,
+        })
+    }
+
+    fn check_angle(&self, name: &'static str, v: f64, max: f64) -> Result<(), EnvError> {
+        if !(0.0..=max).contains(&v) {
+            return Err(EnvError::param(
+                name,
+                v,
+                format!("joint angle outside [0, {max}]"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Proximal joint position and outward direction `u` of finger `finger` (0, 1, 2) at
+    /// `spread`, palm frame (see the module documentation).
+    fn finger_base(&self, finger: usize, spread: f64) -> (Point3<f64>, Vector3<f64>) {
+        let p = &self.params;
+        let (sin, cos) = spread.sin_cos();
+        match finger {
+            0 => {
+                let u = Vector3::new(sin, cos, 0.0);
+                (
+                    Point3::new(p.spread_axis_offset, 0.0, 0.0) + p.knuckle_length * u,
+                    u,
+                )
+            }
+            1 => {
+                let u = Vector3::new(-sin, cos, 0.0);
+                (
+                    Point3::new(-p.spread_axis_offset, 0.0, 0.0) + p.knuckle_length * u,
+                    u,
+                )
+            }
+            _ => (
+                Point3::new(0.0, -p.finger3_offset, 0.0),
+                Vector3::new(0.0, -1.0, 0.0),
+            ),
+        }
+    }
+
+    /// Arc length of finger point `k` (0..10) from the proximal joint.
+    fn point_arc(&self, k: usize) -> f64 {
+        let p = &self.params;
+        (k + 1) as f64 * (p.proximal_length + p.distal_length) / POINTS_PER_FINGER as f64
+    }
+
+    /// The in-plane position `(a, b)` of finger point `k` at joint angles `(θ, φ)`, relative to
+    /// the proximal joint: a link at angle `ψ` from `+z` runs along `(cos ψ, sin ψ)`.
+    fn plane_point(&self, k: usize, theta: f64, phi: f64) -> (f64, f64) {
+        let p = &self.params;
+        let s = self.point_arc(k);
+        if k < PROXIMAL_POINTS {
+            (s * theta.cos(), s * theta.sin())
+        } else {
+            let t = s - p.proximal_length;
+            let psi = theta + p.distal_bend + phi;
+            (
+                p.proximal_length * theta.cos() + t * psi.cos(),
+                p.proximal_length * theta.sin() + t * psi.sin(),
+            )
+        }
+    }
+
+    /// The 30 finger points in the palm frame at `spread` and the joint angles of fingers
+    /// 1, 2, 3, ordered finger-major, base to tip (see the module documentation). Errors: an
+    /// angle outside its limits.
+    pub fn finger_points(
+        &self,
+        spread: f64,
+        joints: &[FingerJoints; 3],
+    ) -> Result<[Point3<f64>; FINGER_POINTS], EnvError> {
+        self.check_angle("spread", spread, self.params.spread_max)?;
+        for j in joints {
+            self.check_angle("proximal", j.proximal, self.params.proximal_max)?;
+            self.check_angle("distal", j.distal, self.params.distal_max)?;
+        }
+        let mut out = [Point3::origin(); FINGER_POINTS];
+        for (f, j) in joints.iter().enumerate() {
+            let (base, u) = self.finger_base(f, spread);
+            for k in 0..POINTS_PER_FINGER {
+                let (a, b) = self.plane_point(k, j.proximal, j.distal);
+                out[f * POINTS_PER_FINGER + k] = base + a * Vector3::z() - b * u;
+            }
+        }
+        Ok(out)
+    }
+
+    /// Closes the hand at `pose` (world-from-palm, e.g. from [`hand_pose`]) and `spread`
+    /// against `cloud`, each finger from open (θ = φ = 0) as described in the module
+    /// documentation, and reads the contacts off the final configuration.
+    ///
+    /// The sweep is analytic. Per finger, one k-d tree range query (a ball around the proximal
+    /// joint of radius reach + contact distance) collects the candidates, and those more than
+    /// the contact distance off the finger's plane are dropped (the finger moves in its plane).
+    /// A proximal point moves on a circle about the proximal joint and a distal point, once the
+    /// proximal link stops, on a circle about the distal joint: each candidate's contact angle
+    /// is then closed-form. A distal point under the coupled drive traces
+    /// `70 (cos θ, sin θ) + t (cos(4θ/3 + 42°), sin(4θ/3 + 42°))` (mm, defaults), whose speed
+    /// is at most `L_p + 4t/3`; its contact angle comes from conservative advancement (step
+    /// `θ += (distance − c) / (L_p + 4t/3)`, which cannot step past a contact), stopped within
+    /// 0.1 µm of contact. The first contact over all candidates stops the link.
+    ///
+    /// Errors: `spread` outside `[0, spread_max]`.
+    pub fn close(
+        &self,
+        cloud: &ClosingCloud,
+        pose: &Isometry3<f64>,
+        spread: f64,
+    ) -> Result<Closing, EnvError> {
+        self.check_angle("spread", spread, self.params.spread_max)?;
+        let mut joints = [FingerJoints::default(); 3];
+        let mut buf = Vec::new();
+        for (f, j) in joints.iter_mut().enumerate() {
+            *j = self.close_finger(cloud, pose, spread, f, &mut buf);
+        }
+        let points = self.finger_points(spread, &joints)?;
+        let c = self.params.contact_distance + CONTACT_SLACK;
+        let mut contacts = [false; FINGER_POINTS];
+        let mut finger_touches = [false; 3];
+        for (k, p) in points.iter().enumerate() {
+            contacts[k] = cloud.nearest_distance(&(pose * p)) <= c;
+            finger_touches[k / POINTS_PER_FINGER] |= contacts[k];
+        }
+        Ok(Closing {
+            joints,
+            contacts,
+            finger_touches,
+        })
+    }
+
+    fn close_finger(
+        &self,
+        cloud: &ClosingCloud,
+        pose: &Isometry3<f64>,
+        spread: f64,
+        finger: usize,
+        buf: &mut Vec<PlanePoint>,
+    ) -> FingerJoints {
+        let p = &self.params;
+        let c = p.contact_distance;
+        let (base, u) = self.finger_base(finger, spread);
+        let j_w = pose * base;
+        let u_w = pose * u;
+        let z_w = pose * Vector3::z();
+        let w_w = u_w.cross(&z_w);
+        let reach = p.proximal_length + p.distal_length + c;
+        buf.clear();
+        if let Some(tree) = &cloud.tree {
+            for r in tree
+                .query(&[j_w.x, j_w.y, j_w.z])
+                .within::<SquaredEuclidean<f64>>(reach * reach)
+                .unsorted()
+                .execute()
+                .iter()
+            {
+                let d = cloud.points[r.item as usize] - j_w;
+                let h = d.dot(&w_w);
+                if h.abs() <= c {
+                    buf.push(PlanePoint {
+                        a: d.dot(&z_w),
+                        b: -d.dot(&u_w),
+                        h2: h * h,
+                    });
+                }
+            }
+        }
+        // Phase 1: the coupled drive, θ from 0 to proximal_max with φ = θ/3.
+        let theta_max = p.proximal_max;
+        let mut theta_prox = f64::INFINITY;
+        let mut theta_dist = f64::INFINITY;
+        let r_min = |t: f64| {
+            (p.proximal_length.powi(2)
+                + t * t
+                + 2.0 * p.proximal_length * t * (p.distal_bend + theta_max / 3.0).cos())
+            .max(0.0)
+            .sqrt()
+        };
+        let r_max = |t: f64| {
+            (p.proximal_length.powi(2) + t * t + 2.0 * p.proximal_length * t * p.distal_bend.cos())
+                .sqrt()
+        };
+        for q in buf.iter() {
+            let rho = q.a.hypot(q.b);
+            let alpha = q.b.atan2(q.a);
+            for k in 0..PROXIMAL_POINTS {
+                let hi = theta_prox.min(theta_max);
+                if let Some(th) = circle_entry(self.point_arc(k), rho, alpha, q.h2, c, 0.0, hi) {
+                    theta_prox = theta_prox.min(th);
+                }
+            }
+            let dist = (rho * rho + q.h2).sqrt();
+            for k in PROXIMAL_POINTS..POINTS_PER_FINGER {
+                let t = self.point_arc(k) - p.proximal_length;
+                if dist < r_min(t) - c || dist > r_max(t) + c {
+                    continue;
+                }
+                let hi = theta_dist.min(theta_prox).min(theta_max);
+                if let Some(th) = self.coupled_entry(k, t, q, hi) {
+                    theta_dist = theta_dist.min(th);
+                }
+            }
+        }
+        if theta_dist < theta_prox && theta_dist <= theta_max {
+            // The distal link touched first: the finger stops.
+            return FingerJoints {
+                proximal: theta_dist,
+                distal: theta_dist / 3.0,
+            };
+        }
+        // Breakaway: the proximal link stops (blocked, or at its limit); the distal closes alone.
+        let theta = theta_prox.min(theta_max);
+        let (ka, kb) = (
+            p.proximal_length * theta.cos(),
+            p.proximal_length * theta.sin(),
+        );
+        let psi0 = theta + p.distal_bend + theta / 3.0;
+        let psi_max = theta + p.distal_bend + p.distal_max;
+        let mut psi = psi_max;
+        for q in buf.iter() {
+            let (a, b) = (q.a - ka, q.b - kb);
+            let rho = a.hypot(b);
+            let alpha = b.atan2(a);
+            for k in PROXIMAL_POINTS..POINTS_PER_FINGER {
+                let t = self.point_arc(k) - p.proximal_length;
+                if let Some(ps) = circle_entry(t, rho, alpha, q.h2, c, psi0, psi) {
+                    psi = psi.min(ps);
+                }
+            }
+        }
+        FingerJoints {
+            proximal: theta,
+            // Untouched, the distal link ends exactly at its limit (no round trip through ψ).
+            distal: if psi < psi_max {
+                (psi - theta - p.distal_bend).clamp(theta / 3.0, p.distal_max)
+            } else {
+                p.distal_max
+            },
+        }
+    }
+
+    /// First coupled-drive angle in `[0, hi]` at which distal point `k` (at `t` past the distal
+    /// joint) comes within the contact distance of `q`, by conservative advancement.
+    fn coupled_entry(&self, k: usize, t: f64, q: &PlanePoint, hi: f64) -> Option<f64> {
+        let c = self.params.contact_distance;
+        // |dP/dθ| ≤ L_p + t · d(4θ/3)/dθ.
+        let speed = self.params.proximal_length + t * 4.0 / 3.0;
+        let mut theta = 0.0;
+        loop {
+            let (a, b) = self.plane_point(k, theta, theta / 3.0);
+            let gap = ((a - q.a).powi(2) + (b - q.b).powi(2) + q.h2).sqrt() - c;
+            if gap <= ADVANCE_TOLERANCE {
+                return Some(theta);
+            }
+            theta += gap / speed;
+            if theta > hi {
+                return None;
+            }
+        }
+    }
+}
+
+/// The world-from-palm pose of a hand whose palm centre is at `approach_point`, approaching
+/// along `approach` (the palm's `+z`), turned by `orientation` (radians) about the approach
+/// axis.
+///
+/// Orientation 0 puts the palm's `+x` along the component of the world `x` axis orthogonal to
+/// the approach, or of the world `y` axis when the approach is within ~25° of `±x` (where the
+/// first reference degenerates); positive angles turn counter-clockwise about the approach
+/// direction. Errors: a non-finite input or a zero approach direction.
+pub fn hand_pose(
+    approach_point: &Point3<f64>,
+    approach: &Vector3<f64>,
+    orientation: f64,
+) -> Result<Isometry3<f64>, EnvError> {
+    if !approach_point.coords.iter().all(|x| x.is_finite()) {
+        return Err(EnvError::param(
+            "approach_point",
+            approach_point,
+            "must be finite",
+        ));
+    }
+    if !orientation.is_finite() {
+        return Err(EnvError::param(
+            "orientation",
+            orientation,
+            "must be finite",
+        ));
+    }
+    let norm = approach.norm();
+    if !(norm.is_finite() && norm > 0.0) {
+        return Err(EnvError::param(
+            "approach",
+            approach,
+            "must be a finite non-zero direction",
+        ));
+    }
+    let z = approach / norm;
+    let mut x0 = Vector3::x() - z.x * z;
+    if x0.norm() < 0.4 {
+        x0 = Vector3::y() - z.y * z;
+    }
+    let x0 = x0.normalize();
+    let y0 = z.cross(&x0);
+    let (sin, cos) = orientation.sin_cos();
+    let x = cos * x0 + sin * y0;
+    let y = z.cross(&x);
+    let rot = Rotation3::from_basis_unchecked(&[x, y, z]);
+    Ok(Isometry3::from_parts(
+        Translation3::from(approach_point.coords),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    ))
+}

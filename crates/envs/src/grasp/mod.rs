@@ -18,5 +18,9 @@ pub use camera::{
 // cloud re-exports
 pub use cloud::{CloudParams, ScatterDescriptor, ValidCloudParams};
 // hand re-exports
+pub use hand::{
+    BarrettHand, Closing, ClosingCloud, FINGER_POINTS, FingerJoints, HandParams, POINTS_PER_FINGER,
+    Palm, hand_pose,
+};
 // objects re-exports
 pub use objects::load_object;

@@ -14,6 +14,10 @@ use toml::Spanned;
 use super::mesh::{GraspObject, Mesh};
 use crate::error::EnvError;
 
+mod procedural;
+
+pub use procedural::MugShape;
+
 /// Reads the object described by the sidecar file `sidecar` (a `<stem>.object.toml`): parses
 /// the sidecar, loads the mesh it names (relative to the sidecar's folder; the format follows
 /// the extension `.obj`, `.stl` or `.ply`), scales it to metres, turns a `+y`-up mesh to `+z`

@@ -1,0 +1,307 @@
+//! Procedural objects with exactly known handles (DESIGN.md §5, "procedural and real meshes"):
+//! their handle triangles and grip axis come from the construction, not from labelling.
+
+use std::f64::consts::{FRAC_PI_2, TAU};
+
+use nalgebra::{Point3, Vector3};
+use rand::{Rng, RngExt};
+
+use crate::error::EnvError;
+use crate::grasp::mesh::{GraspObject, Mesh};
+
+/// A mug: a cylindrical cup (outer radius, height, wall and bottom thickness) and a D-loop
+/// handle, a tube of circular section swept along a planar centreline in the `xz` half-plane
+/// `x > 0`: out from inside the wall at the top, round a corner, straight down (the grip), round
+/// a corner, back into the wall. The body is a closed surface of revolution and the handle a
+/// closed tube with end caps (two watertight components that overlap inside the wall, like the
+/// real mugs of `data/objects/`). Metres, `+z` up, the cup's axis on the `z` axis, base at `z = 0`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MugShape {
+    /// Outer radius of the cup.
+    pub radius: f64,
+    /// Height of the cup.
+    pub height: f64,
+    /// Thickness of the wall and of the bottom.
+    pub wall: f64,
+    /// How far the handle's straight part (its centreline) stands out from the outer wall.
+    pub reach: f64,
+    /// Vertical distance between the centrelines of the handle's top and bottom arms.
+    pub span: f64,
+    /// Height of the handle's middle.
+    pub handle_height: f64,
+    /// Radius of the handle's tube.
+    pub tube_radius: f64,
+    /// Radius of the handle's two corners (on the centreline).
+    pub corner_radius: f64,
+    /// Segments around the cup's axis (at least 3).
+    pub segments: usize,
+    /// Segments around the handle's tube (at least 3).
+    pub tube_segments: usize,
+    /// Segments of each handle corner (at least 1).
+    pub corner_segments: usize,
+}
+
+impl MugShape {
+    /// A mug of random proportions, each parameter uniform in a range of real mugs: radius
+    /// 35–50 mm, height 80–120 mm, wall 3–6 mm, reach 25–40 mm, span 50–70 % of the height
+    /// centred at mid-height, tube radius 4–7 mm, corner radius 30–50 % of the smaller of reach
+    /// and half span; 32 × 12 segments, 6 per corner.
+    pub fn random<R: Rng + ?Sized>(rng: &mut R) -> MugShape {
+        let radius: f64 = rng.random_range(0.035..0.05);
+        let height: f64 = rng.random_range(0.08..0.12);
+        let wall = rng.random_range(0.003..0.006);
+        let reach: f64 = rng.random_range(0.025..0.04);
+        let span = height * rng.random_range(0.5..0.7);
+        let tube_radius = rng.random_range(0.004..0.007);
+        let corner_radius = reach.min(span / 2.0) * rng.random_range(0.3..0.5);
+        MugShape {
+            radius,
+            height,
+            wall,
+            reach,
+            span,
+            handle_height: height / 2.0,
+            tube_radius,
+            corner_radius,
+            segments: 32,
+            tube_segments: 12,
+            corner_segments: 6,
+        }
+    }
+
+    /// Checks the shape: finite positive sizes, a wall thinner than the radius and the height,
+    /// a handle within the cup's height whose corners fit its arms (`2·corner < span`,
+    /// `corner < reach`, `tube < corner`), a tube that clears the wall (`tube < reach`), and
+    /// enough segments.
+    fn check(&self) -> Result<(), EnvError> {
+        let sizes = [
+            ("radius", self.radius),
+            ("height", self.height),
+            ("wall", self.wall),
+            ("reach", self.reach),
+            ("span", self.span),
+            ("handle_height", self.handle_height),
+            ("tube_radius", self.tube_radius),
+            ("corner_radius", self.corner_radius),
+        ];
+        for (name, v) in sizes {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(EnvError::param(name, v, "a finite positive length"));
+            }
+        }
+        if self.wall >= self.radius || self.wall >= self.height {
+            return Err(EnvError::param(
+                "wall",
+                self.wall,
+                "thinner than the radius and the height",
+            ));
+        }
+        let (lo, hi) = (
+            self.handle_height - self.span / 2.0 - self.tube_radius,
+            self.handle_height + self.span / 2.0 + self.tube_radius,
+        );
+        if lo < 0.0 || hi > self.height {
+            return Err(EnvError::param(
+                "span",
+                self.span,
+                "a handle (with its tube) within the cup's height",
+            ));
+        }
+        if 2.0 * self.corner_radius >= self.span || self.corner_radius >= self.reach {
+            return Err(EnvError::param(
+                "corner_radius",
+                self.corner_radius,
+                "less than half the span and less than the reach",
+            ));
+        }
+        if self.tube_radius >= self.corner_radius {
+            return Err(EnvError::param(
+                "tube_radius",
+                self.tube_radius,
+                "less than the corner radius (the tube must not fold on itself)",
+            ));
+        }
+        if self.segments < 3 || self.tube_segments < 3 || self.corner_segments < 1 {
+            return Err(EnvError::param(
+                "segments",
+                format!(
+                    "{}, {}, {}",
+                    self.segments, self.tube_segments, self.corner_segments
+                ),
+                "at least 3 around the cup and the tube, 1 per corner",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The handle's centreline in the `xz` plane, from inside the wall (at mid-wall) round the
+    /// loop back into the wall.
+    fn centreline(&self) -> Vec<Point3<f64>> {
+        let x0 = self.radius - self.wall / 2.0;
+        let xo = self.radius + self.reach;
+        let rc = self.corner_radius;
+        let top = self.handle_height + self.span / 2.0;
+        let bot = self.handle_height - self.span / 2.0;
+        let m = self.corner_segments;
+        let mut c = Vec::with_capacity(2 * m + 4);
+        c.push(Point3::new(x0, 0.0, top));
+        // Top corner: centre (xo − rc, top − rc), angle from π/2 down to 0.
+        for j in 0..=m {
+            let a = FRAC_PI_2 * (1.0 - j as f64 / m as f64);
+            c.push(Point3::new(
+                xo - rc + rc * a.cos(),
+                0.0,
+                top - rc + rc * a.sin(),
+            ));
+        }
+        // Bottom corner: centre (xo − rc, bot + rc), angle from 0 down to −π/2.
+        for j in 0..=m {
+            let a = -FRAC_PI_2 * (j as f64 / m as f64);
+            c.push(Point3::new(
+                xo - rc + rc * a.cos(),
+                0.0,
+                bot + rc + rc * a.sin(),
+            ));
+        }
+        c.push(Point3::new(x0, 0.0, bot));
+        c
+    }
+
+    /// The grip: the straight part of the handle's centreline, top to bottom.
+    pub fn grip(&self) -> Vec<Point3<f64>> {
+        let x = self.radius + self.reach;
+        vec![
+            Point3::new(
+                x,
+                0.0,
+                self.handle_height + self.span / 2.0 - self.corner_radius,
+            ),
+            Point3::new(
+                x,
+                0.0,
+                self.handle_height - self.span / 2.0 + self.corner_radius,
+            ),
+        ]
+    }
+
+    /// Builds the mesh: the cup's triangles first, then the handle's (flagged as handle), and
+    /// the grip polyline. Errors: a shape that fails the checks of the field documentation.
+    pub fn build(&self) -> Result<GraspObject, EnvError> {
+        self.check()?;
+        let (r, h, t) = (self.radius, self.height, self.wall);
+        let profile = [
+            (0.0, 0.0),
+            (r, 0.0),
+            (r, h),
+            (r - t, h),
+            (r - t, t),
+            (0.0, t),
+        ];
+        let mut vertices = Vec::new();
+        let mut triangles = Vec::new();
+        revolve(&profile, self.segments, &mut vertices, &mut triangles);
+        let n_body = triangles.len();
+        sweep_tube(
+            &self.centreline(),
+            self.tube_radius,
+            self.tube_segments,
+            &mut vertices,
+            &mut triangles,
+        );
+        let handle = (0..triangles.len()).map(|k| k >= n_body).collect();
+        let mesh = Mesh::new(vertices, triangles)?;
+        GraspObject::new("procedural_mug", mesh, handle, vec![self.grip()])
+    }
+}
+
+/// The closed surface swept by revolving the profile `(r, z)` about the `z` axis with `n`
+/// segments (vertices at angles `2πi/n`). The profile runs counter-clockwise in the `(r, z)`
+/// half-plane and starts and ends on the axis (`r = 0`): those two points become poles closed
+/// by fans. Triangles are oriented outwards: along the profile direction `d` and the angular
+/// direction `e_φ`, `e_φ × d` is the outward side of a counter-clockwise profile.
+fn revolve(
+    profile: &[(f64, f64)],
+    n: usize,
+    vertices: &mut Vec<Point3<f64>>,
+    triangles: &mut Vec<[u32; 3]>,
+) {
+    let m = profile.len();
+    let base = vertices.len() as u32;
+    let pole0 = base;
+    vertices.push(Point3::new(0.0, 0.0, profile[0].1));
+    for &(r, z) in &profile[1..m - 1] {
+        for i in 0..n {
+            let phi = TAU * i as f64 / n as f64;
+            vertices.push(Point3::new(r * phi.cos(), r * phi.sin(), z));
+        }
+    }
+    let pole1 = vertices.len() as u32;
+    vertices.push(Point3::new(0.0, 0.0, profile[m - 1].1));
+    let ring = |j: usize, i: usize| base + 1 + ((j - 1) * n + i % n) as u32;
+    for i in 0..n {
+        triangles.push([pole0, ring(1, i + 1), ring(1, i)]);
+        for j in 1..m - 2 {
+            let (a0, a1, b0, b1) = (
+                ring(j, i),
+                ring(j, i + 1),
+                ring(j + 1, i),
+                ring(j + 1, i + 1),
+            );
+            triangles.push([a0, a1, b1]);
+            triangles.push([a0, b1, b0]);
+        }
+        triangles.push([ring(m - 2, i), ring(m - 2, i + 1), pole1]);
+    }
+}
+
+/// A closed tube of radius `a` and `n`-gon section swept along a polyline `c` lying in a plane
+/// `y = const`, with flat end caps. Interior sections lie in the bisecting (mitre) plane and are
+/// stretched by `1/cos(θ/2)` in the path's plane, so that every straight piece is an exact
+/// prism cut by the mitre planes; outward orientation as in [`revolve`], with `u × T` for the
+/// radial `u` and the tangent `T`.
+fn sweep_tube(
+    c: &[Point3<f64>],
+    a: f64,
+    n: usize,
+    vertices: &mut Vec<Point3<f64>>,
+    triangles: &mut Vec<[u32; 3]>,
+) {
+    let y = Vector3::y();
+    let k = c.len();
+    let base = vertices.len() as u32;
+    for (j, p) in c.iter().enumerate() {
+        let prev = (j > 0).then(|| (p - c[j - 1]).normalize());
+        let next = (j + 1 < k).then(|| (c[j + 1] - p).normalize());
+        let tangent = match (prev, next) {
+            (Some(u), Some(v)) => (u + v).normalize(),
+            (Some(u), None) | (None, Some(u)) => u,
+            (None, None) => unreachable!("a centreline has at least two points"),
+        };
+        // cos(θ/2) between a piece and the mitre normal: the in-plane stretch of the section.
+        let stretch = 1.0 / prev.or(next).map_or(1.0, |u| u.dot(&tangent));
+        let normal = tangent.cross(&y);
+        for i in 0..n {
+            let psi = TAU * i as f64 / n as f64;
+            vertices.push(p + a * (psi.cos() * stretch * normal + psi.sin() * y));
+        }
+    }
+    let cap0 = vertices.len() as u32;
+    vertices.push(c[0]);
+    let cap1 = vertices.len() as u32;
+    vertices.push(c[k - 1]);
+    let ring = |j: usize, i: usize| base + (j * n + i % n) as u32;
+    for i in 0..n {
+        triangles.push([cap0, ring(0, i), ring(0, i + 1)]);
+        for j in 0..k - 1 {
+            let (a0, a1, b0, b1) = (
+                ring(j, i),
+                ring(j, i + 1),
+                ring(j + 1, i),
+                ring(j + 1, i + 1),
+            );
+            triangles.push([a0, b1, a1]);
+            triangles.push([a0, b0, b1]);
+        }
+        triangles.push([cap1, ring(k - 1, i + 1), ring(k - 1, i)]);
+    }
+}
