@@ -529,3 +529,106 @@ fn procedural_mugs_are_watertight_exact_and_deterministic() {
         );
     }
 }
+
+#[test]
+fn procedural_pans_and_cups_are_watertight_exact_and_deterministic() {
+    use envs::grasp::{CupShape, PanShape};
+    use rand::SeedableRng;
+    use rand::rngs::ChaCha8Rng;
+    let ngon =
+        |n: usize, rho: f64| n as f64 / 2.0 * (std::f64::consts::TAU / n as f64).sin() * rho * rho;
+    for seed in 0..5 {
+        let pan = PanShape::random(&mut ChaCha8Rng::seed_from_u64(seed));
+        let o = pan.build().unwrap();
+        assert_eq!(
+            o,
+            PanShape::random(&mut ChaCha8Rng::seed_from_u64(seed))
+                .build()
+                .unwrap()
+        );
+        for handle in [false, true] {
+            let part: Vec<[u32; 3]> = (0..o.handle.len())
+                .filter(|&t| o.handle[t] == handle)
+                .map(|t| o.mesh.triangles()[t])
+                .collect();
+            assert_watertight(&part);
+        }
+        let (r, h, t) = (pan.radius, pan.height, pan.wall);
+        let body = ngon(pan.segments, 1.0) * (r * r * h - (r - t) * (r - t) * (h - t));
+        assert!((volume(&o, false) - body).abs() < 1e-12);
+        // A straight tube from mid-wall to the handle's end.
+        let tube = ngon(pan.tube_segments, pan.tube_radius) * (pan.handle_length + t / 2.0);
+        assert!((volume(&o, true) - tube).abs() < 1e-12);
+        // The grip lies on the handle's axis, inside the handle's bounding box and outside the pan.
+        let hv: Vec<_> = (0..o.handle.len())
+            .filter(|&t| o.handle[t])
+            .flat_map(|t| o.mesh.triangle(t))
+            .collect();
+        let xmax = hv.iter().map(|p| p.x).fold(f64::MIN, f64::max);
+        assert_eq!(o.grip[0][1].x, xmax);
+        assert!(
+            o.grip[0][0].x > r
+                && o.grip[0]
+                    .iter()
+                    .all(|p| p.y == 0.0 && p.z == pan.handle_height)
+        );
+
+        let cup = CupShape::random(&mut ChaCha8Rng::seed_from_u64(seed));
+        let c = cup.build().unwrap();
+        assert_eq!(
+            c,
+            CupShape::random(&mut ChaCha8Rng::seed_from_u64(seed))
+                .build()
+                .unwrap()
+        );
+        assert!(!c.has_handle() && c.handle.iter().all(|&h| !h));
+        assert_watertight(c.mesh.triangles());
+        let (r, h, t) = (cup.radius, cup.height, cup.wall);
+        let v = ngon(cup.segments, 1.0) * (r * r * h - (r - t) * (r - t) * (h - t));
+        assert!((volume(&c, false) - v).abs() < 1e-12);
+    }
+    let p = PanShape::random(&mut ChaCha8Rng::seed_from_u64(3));
+    for bad in [
+        PanShape {
+            handle_height: p.height,
+            ..p.clone()
+        },
+        PanShape {
+            handle_length: 0.0,
+            ..p.clone()
+        },
+        PanShape {
+            wall: p.height,
+            ..p.clone()
+        },
+        PanShape {
+            tube_segments: 2,
+            ..p.clone()
+        },
+    ] {
+        assert!(
+            matches!(bad.build(), Err(EnvError::InvalidParameter { .. })),
+            "{bad:?}"
+        );
+    }
+    let c = CupShape::random(&mut ChaCha8Rng::seed_from_u64(3));
+    for bad in [
+        CupShape {
+            wall: c.radius,
+            ..c.clone()
+        },
+        CupShape {
+            height: f64::INFINITY,
+            ..c.clone()
+        },
+        CupShape {
+            segments: 0,
+            ..c.clone()
+        },
+    ] {
+        assert!(
+            matches!(bad.build(), Err(EnvError::InvalidParameter { .. })),
+            "{bad:?}"
+        );
+    }
+}

@@ -189,14 +189,7 @@ impl MugShape {
     pub fn build(&self) -> Result<GraspObject, EnvError> {
         self.check()?;
         let (r, h, t) = (self.radius, self.height, self.wall);
-        let profile = [
-            (0.0, 0.0),
-            (r, 0.0),
-            (r, h),
-            (r - t, h),
-            (r - t, t),
-            (0.0, t),
-        ];
+        let profile = cup_profile(r, h, t);
         let mut vertices = Vec::new();
         let mut triangles = Vec::new();
         revolve(&profile, self.segments, &mut vertices, &mut triangles);
@@ -303,5 +296,196 @@ fn sweep_tube(
             triangles.push([a0, b0, b1]);
         }
         triangles.push([cap1, ring(k - 1, i + 1), ring(k - 1, i)]);
+    }
+}
+
+/// The closed cup of outer radius `r`, height `h` and wall (and bottom) thickness `t`, as a
+/// counter-clockwise `(r, z)` profile for [`revolve`].
+fn cup_profile(r: f64, h: f64, t: f64) -> [(f64, f64); 6] {
+    [
+        (0.0, 0.0),
+        (r, 0.0),
+        (r, h),
+        (r - t, h),
+        (r - t, t),
+        (0.0, t),
+    ]
+}
+
+/// Checks that every named length is finite and positive, and that the wall is thinner than
+/// the radius and the height.
+fn check_cup(sizes: &[(&'static str, f64)], r: f64, h: f64, t: f64) -> Result<(), EnvError> {
+    for &(name, v) in sizes {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(EnvError::param(name, v, "a finite positive length"));
+        }
+    }
+    if t >= r || t >= h {
+        return Err(EnvError::param(
+            "wall",
+            t,
+            "thinner than the radius and the height",
+        ));
+    }
+    Ok(())
+}
+
+/// A pan: a shallow cylindrical cup and a long straight handle, a tube of circular section
+/// along `+x` at height `handle_height`, from inside the wall (at mid-wall) to
+/// `x = radius + handle_length`. Two watertight components, as for [`MugShape`]. Metres, `+z`
+/// up, the pan's axis on the `z` axis, base at `z = 0`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PanShape {
+    /// Outer radius of the pan.
+    pub radius: f64,
+    /// Height of the pan's rim.
+    pub height: f64,
+    /// Thickness of the wall and of the bottom.
+    pub wall: f64,
+    /// Length of the handle outside the wall.
+    pub handle_length: f64,
+    /// Height of the handle's axis.
+    pub handle_height: f64,
+    /// Radius of the handle's tube.
+    pub tube_radius: f64,
+    /// Segments around the pan's axis (at least 3).
+    pub segments: usize,
+    /// Segments around the handle's tube (at least 3).
+    pub tube_segments: usize,
+}
+
+impl PanShape {
+    /// A pan of random proportions, each parameter uniform: radius 80–120 mm, height 30–50 mm,
+    /// wall 3–5 mm, handle 120–200 mm long of radius 8–12 mm, its axis one tube radius below
+    /// the rim; 48 × 12 segments.
+    pub fn random<R: Rng + ?Sized>(rng: &mut R) -> PanShape {
+        let height: f64 = rng.random_range(0.03..0.05);
+        let tube_radius: f64 = rng.random_range(0.008..0.012);
+        PanShape {
+            radius: rng.random_range(0.08..0.12),
+            height,
+            wall: rng.random_range(0.003..0.005),
+            handle_length: rng.random_range(0.12..0.2),
+            handle_height: height - tube_radius,
+            tube_radius,
+            segments: 48,
+            tube_segments: 12,
+        }
+    }
+
+    /// The grip: the outer two thirds of the handle's axis (the inner third is too close to the
+    /// wall for the fingers), from the wall outwards.
+    pub fn grip(&self) -> Vec<Point3<f64>> {
+        let x = |s: f64| self.radius + s * self.handle_length;
+        vec![
+            Point3::new(x(1.0 / 3.0), 0.0, self.handle_height),
+            Point3::new(x(1.0), 0.0, self.handle_height),
+        ]
+    }
+
+    /// Builds the mesh: the pan's triangles first, then the handle's (flagged as handle), and
+    /// the grip polyline. Errors: a non-finite or non-positive length, a wall not thinner than
+    /// the radius and the height, a tube not within the pan's height
+    /// (`tube_radius ≤ handle_height ≤ height − tube_radius`) or wider than the wall's
+    /// circumference allows (`tube_radius < radius / 2`), fewer than 3 segments.
+    pub fn build(&self) -> Result<GraspObject, EnvError> {
+        let (r, h, t) = (self.radius, self.height, self.wall);
+        check_cup(
+            &[
+                ("radius", r),
+                ("height", h),
+                ("wall", t),
+                ("handle_length", self.handle_length),
+                ("handle_height", self.handle_height),
+                ("tube_radius", self.tube_radius),
+            ],
+            r,
+            h,
+            t,
+        )?;
+        let a = self.tube_radius;
+        if self.handle_height < a || self.handle_height > h - a || a >= r / 2.0 {
+            return Err(EnvError::param(
+                "tube_radius",
+                a,
+                "a handle tube within the pan's height and narrower than its radius",
+            ));
+        }
+        if self.segments < 3 || self.tube_segments < 3 {
+            return Err(EnvError::param(
+                "segments",
+                format!("{}, {}", self.segments, self.tube_segments),
+                "at least 3 around the pan and the tube",
+            ));
+        }
+        let mut vertices = Vec::new();
+        let mut triangles = Vec::new();
+        revolve(
+            &cup_profile(r, h, t),
+            self.segments,
+            &mut vertices,
+            &mut triangles,
+        );
+        let n_body = triangles.len();
+        let axis = [
+            Point3::new(r - t / 2.0, 0.0, self.handle_height),
+            Point3::new(r + self.handle_length, 0.0, self.handle_height),
+        ];
+        sweep_tube(&axis, a, self.tube_segments, &mut vertices, &mut triangles);
+        let handle = (0..triangles.len()).map(|k| k >= n_body).collect();
+        let mesh = Mesh::new(vertices, triangles)?;
+        GraspObject::new("procedural_pan", mesh, handle, vec![self.grip()])
+    }
+}
+
+/// A handleless cup, a distractor: a closed cylindrical cup with no handle triangle and no
+/// grip. Metres, `+z` up, axis on the `z` axis, base at `z = 0`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CupShape {
+    /// Outer radius.
+    pub radius: f64,
+    /// Height.
+    pub height: f64,
+    /// Thickness of the wall and of the bottom.
+    pub wall: f64,
+    /// Segments around the axis (at least 3).
+    pub segments: usize,
+}
+
+impl CupShape {
+    /// A cup of random proportions, each uniform: radius 30–50 mm, height 70–130 mm, wall
+    /// 3–6 mm; 32 segments.
+    pub fn random<R: Rng + ?Sized>(rng: &mut R) -> CupShape {
+        CupShape {
+            radius: rng.random_range(0.03..0.05),
+            height: rng.random_range(0.07..0.13),
+            wall: rng.random_range(0.003..0.006),
+            segments: 32,
+        }
+    }
+
+    /// Builds the mesh. Errors: a non-finite or non-positive length, a wall not thinner than
+    /// the radius and the height, fewer than 3 segments.
+    pub fn build(&self) -> Result<GraspObject, EnvError> {
+        let (r, h, t) = (self.radius, self.height, self.wall);
+        check_cup(&[("radius", r), ("height", h), ("wall", t)], r, h, t)?;
+        if self.segments < 3 {
+            return Err(EnvError::param(
+                "segments",
+                self.segments,
+                "at least 3 around the cup",
+            ));
+        }
+        let mut vertices = Vec::new();
+        let mut triangles = Vec::new();
+        revolve(
+            &cup_profile(r, h, t),
+            self.segments,
+            &mut vertices,
+            &mut triangles,
+        );
+        let handle = vec![false; triangles.len()];
+        let mesh = Mesh::new(vertices, triangles)?;
+        GraspObject::new("procedural_cup", mesh, handle, Vec::new())
     }
 }
