@@ -632,3 +632,38 @@ fn procedural_pans_and_cups_are_watertight_exact_and_deterministic() {
         );
     }
 }
+
+#[test]
+fn procedural_boxes_are_closed_and_exact() {
+    use envs::grasp::BoxShape;
+    use rand::SeedableRng;
+    use rand::rngs::ChaCha8Rng;
+    for seed in 0..5 {
+        let b = BoxShape::random(&mut ChaCha8Rng::seed_from_u64(seed));
+        let o = b.build().unwrap();
+        assert_eq!(
+            o,
+            BoxShape::random(&mut ChaCha8Rng::seed_from_u64(seed))
+                .build()
+                .unwrap()
+        );
+        assert!(!o.has_handle());
+        assert_watertight(o.mesh.triangles());
+        let [sx, sy, sz] = b.size;
+        assert!((volume(&o, false) - sx * sy * sz).abs() < 1e-15);
+        // Outward normals: each triangle's normal points away from the box's centre.
+        let centre = nalgebra::Point3::new(0.0, 0.0, sz / 2.0);
+        for t in 0..12 {
+            let [a, _, _] = o.mesh.triangle(t);
+            assert!(o.mesh.triangle_normal(t).dot(&(a - centre)) > 0.0);
+        }
+        let (lo, hi) = o.mesh.bounding_box();
+        assert_eq!((hi - lo).as_slice(), &b.size[..]);
+    }
+    for size in [[0.0, 0.1, 0.1], [0.1, f64::NAN, 0.1], [0.1, 0.1, -1.0]] {
+        assert!(matches!(
+            BoxShape { size }.build(),
+            Err(EnvError::InvalidParameter { .. })
+        ));
+    }
+}

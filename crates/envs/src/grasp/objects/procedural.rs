@@ -84,18 +84,7 @@ impl MugShape {
             ("tube_radius", self.tube_radius),
             ("corner_radius", self.corner_radius),
         ];
-        for (name, v) in sizes {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(EnvError::param(name, v, "a finite positive length"));
-            }
-        }
-        if self.wall >= self.radius || self.wall >= self.height {
-            return Err(EnvError::param(
-                "wall",
-                self.wall,
-                "thinner than the radius and the height",
-            ));
-        }
+        check_cup(&sizes, self.radius, self.height, self.wall)?;
         let (lo, hi) = (
             self.handle_height - self.span / 2.0 - self.tube_radius,
             self.handle_height + self.span / 2.0 + self.tube_radius,
@@ -268,7 +257,8 @@ fn sweep_tube(
         let tangent = match (prev, next) {
             (Some(u), Some(v)) => (u + v).normalize(),
             (Some(u), None) | (None, Some(u)) => u,
-            (None, None) => unreachable!("a centreline has at least two points"),
+            // A single point has no direction: callers pass at least two.
+            (None, None) => Vector3::x(),
         };
         // cos(θ/2) between a piece and the mitre normal: the in-plane stretch of the section.
         let stretch = 1.0 / prev.or(next).map_or(1.0, |u| u.dot(&tangent));
@@ -487,5 +477,58 @@ impl CupShape {
         let handle = vec![false; triangles.len()];
         let mesh = Mesh::new(vertices, triangles)?;
         GraspObject::new("procedural_cup", mesh, handle, Vec::new())
+    }
+}
+
+/// A closed box, a handleless distractor: sides `size` (x, y, z), centred on the `z` axis,
+/// base at `z = 0`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoxShape {
+    /// The side lengths along x, y and z.
+    pub size: [f64; 3],
+}
+
+impl BoxShape {
+    /// A box of random sides, each uniform in 40–120 mm.
+    pub fn random<R: Rng + ?Sized>(rng: &mut R) -> BoxShape {
+        BoxShape {
+            size: [(); 3].map(|_| rng.random_range(0.04..0.12)),
+        }
+    }
+
+    /// Builds the mesh: 8 corners, 12 outward triangles. Errors: a non-finite or non-positive
+    /// side.
+    pub fn build(&self) -> Result<GraspObject, EnvError> {
+        for (name, v) in ["size.x", "size.y", "size.z"].into_iter().zip(self.size) {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(EnvError::param(name, v, "a finite positive length"));
+            }
+        }
+        let [sx, sy, sz] = self.size;
+        // Corner k has x from bit 0, y from bit 1, z from bit 2.
+        let vertices = (0..8)
+            .map(|k| {
+                Point3::new(
+                    if k & 1 == 0 { -sx / 2.0 } else { sx / 2.0 },
+                    if k & 2 == 0 { -sy / 2.0 } else { sy / 2.0 },
+                    if k & 4 == 0 { 0.0 } else { sz },
+                )
+            })
+            .collect();
+        // Each face as a quad counter-clockwise seen from outside, split along one diagonal.
+        let quads: [[u32; 4]; 6] = [
+            [0, 2, 3, 1], // z = 0 (outward −z)
+            [4, 5, 7, 6], // z = sz
+            [0, 1, 5, 4], // y = −sy/2
+            [2, 6, 7, 3], // y = +sy/2
+            [0, 4, 6, 2], // x = −sx/2
+            [1, 3, 7, 5], // x = +sx/2
+        ];
+        let triangles = quads
+            .iter()
+            .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
+            .collect();
+        let mesh = Mesh::new(vertices, triangles)?;
+        GraspObject::new("procedural_box", mesh, vec![false; 12], Vec::new())
     }
 }
