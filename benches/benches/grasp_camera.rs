@@ -1,0 +1,139 @@
+//! Benches: the grasp environment's depth camera and cloud processing (`envs::grasp`).
+//!
+//! - one 640×480 capture of a sphere (r = 0.25 m, 64×128 UV tessellation) filling the view at
+//!   0.6 m, and of a box, with noise and dropout (target ≤ 100 ms);
+//! - voxel downsampling of that capture to about 5 000 points, then the normals (10-NN PCA), the
+//!   15 mm scatter descriptors and the 6-NN graph of the result.
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use envs::grasp::{CameraParams, CloudParams, DepthCamera, Mesh, ScanTarget};
+use nalgebra::{Point3, Vector3};
+use rand::SeedableRng;
+use rand::rngs::ChaCha8Rng;
+
+/// A UV sphere with outward normals.
+fn sphere(c: Point3<f64>, r: f64, n_lat: u32, n_lon: u32) -> Mesh {
+    use std::f64::consts::{PI, TAU};
+    let mut vs = vec![c + Vector3::new(0.0, 0.0, r)];
+    for i in 1..n_lat {
+        let th = PI * f64::from(i) / f64::from(n_lat);
+        for j in 0..n_lon {
+            let ph = TAU * f64::from(j) / f64::from(n_lon);
+            vs.push(c + r * Vector3::new(th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()));
+        }
+    }
+    vs.push(c - Vector3::new(0.0, 0.0, r));
+    let south = vs.len() as u32 - 1;
+    let ring = |i: u32, j: u32| 1 + (i - 1) * n_lon + j % n_lon;
+    let mut tris = Vec::new();
+    for j in 0..n_lon {
+        tris.push([0, ring(1, j), ring(1, j + 1)]);
+        tris.push([south, ring(n_lat - 1, j + 1), ring(n_lat - 1, j)]);
+    }
+    for i in 1..n_lat - 1 {
+        for j in 0..n_lon {
+            let (a, b, c2, d) = (
+                ring(i, j),
+                ring(i, j + 1),
+                ring(i + 1, j),
+                ring(i + 1, j + 1),
+            );
+            tris.push([a, c2, d]);
+            tris.push([a, d, b]);
+        }
+    }
+    Mesh::new(vs, tris).expect("valid sphere")
+}
+
+/// An axis-aligned box with outward normals.
+fn cuboid(c: Point3<f64>, h: Vector3<f64>) -> Mesh {
+    let vs = (0..8)
+        .map(|k| {
+            let s = |b: usize| if k >> b & 1 == 1 { 1.0 } else { -1.0 };
+            c + Vector3::new(s(0) * h.x, s(1) * h.y, s(2) * h.z)
+        })
+        .collect();
+    let tris = vec![
+        [0, 2, 1],
+        [1, 2, 3],
+        [4, 5, 6],
+        [5, 7, 6],
+        [0, 1, 4],
+        [1, 5, 4],
+        [2, 6, 3],
+        [3, 6, 7],
+        [0, 4, 2],
+        [2, 4, 6],
+        [1, 3, 5],
+        [3, 7, 5],
+    ];
+    Mesh::new(vs, tris).expect("valid box")
+}
+
+fn capture(c: &mut Criterion) {
+    let params = CameraParams::new().check().expect("defaults are valid");
+    let centre = Point3::new(0.0, 0.0, 0.0);
+    let cam =
+        DepthCamera::look_at(params, centre, Vector3::new(1.0, 0.3, 0.6), 0.6).expect("valid view");
+    let sphere = ScanTarget::from_mesh(&sphere(centre, 0.25, 64, 128)).expect("valid target");
+    let block = ScanTarget::from_mesh(&cuboid(centre, Vector3::new(0.25, 0.2, 0.18)))
+        .expect("valid target");
+    let mut group = c.benchmark_group("grasp_capture_640x480");
+    group.sample_size(20);
+    group.measurement_time(Duration::from_secs(5));
+    group.bench_function("sphere", |b| {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        b.iter(|| black_box(cam.capture(&sphere, &mut rng)))
+    });
+    group.bench_function("box", |b| {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        b.iter(|| black_box(cam.capture(&block, &mut rng)))
+    });
+    group.finish();
+}
+
+fn processing(c: &mut Criterion) {
+    let params = CameraParams::new().check().expect("defaults are valid");
+    let centre = Point3::new(0.0, 0.0, 0.0);
+    let cam =
+        DepthCamera::look_at(params, centre, Vector3::new(1.0, 0.3, 0.6), 0.6).expect("valid view");
+    let target = ScanTarget::from_mesh(&sphere(centre, 0.25, 64, 128)).expect("valid target");
+    let raw = cam.capture(&target, &mut ChaCha8Rng::seed_from_u64(3));
+    // The voxel edge that leaves about 5 000 points: start from the visible hemisphere's area
+    // (2π r² / 5000) and rescale by the count a few times.
+    let mut edge = (std::f64::consts::TAU * 0.25 * 0.25 / 5000.0).sqrt();
+    let mut cp = CloudParams::new().voxel(edge).check().expect("valid");
+    let mut cloud = cp.downsample(&raw);
+    for _ in 0..4 {
+        edge *= (cloud.len() as f64 / 5000.0).sqrt();
+        cp = CloudParams::new().voxel(edge).check().expect("valid");
+        cloud = cp.downsample(&raw);
+    }
+    eprintln!("processing cloud: {} points", cloud.len());
+    let mut group = c.benchmark_group(format!("grasp_cloud_{}", cloud.len()));
+    group.sample_size(20);
+    group.measurement_time(Duration::from_secs(4));
+    group.bench_function("downsample_from_capture", |b| {
+        b.iter(|| black_box(cp.downsample(&raw)))
+    });
+    group.bench_function("normals_10nn", |b| {
+        let mut c2 = cloud.clone();
+        b.iter(|| {
+            cp.estimate_normals(&mut c2, cam.position()).expect("valid");
+            black_box(c2.normals.as_ref().map(Vec::len))
+        })
+    });
+    group.bench_function("descriptors_15mm", |b| {
+        b.iter(|| black_box(cp.descriptors(&cloud.points).expect("valid")))
+    });
+    group.bench_function("knn_graph_6", |b| {
+        b.iter(|| black_box(cp.knn_graph(&cloud.points).expect("valid")))
+    });
+    group.finish();
+}
+
+criterion_group!(benches, capture, processing);
+criterion_main!(benches);
