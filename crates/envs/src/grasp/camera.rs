@@ -11,8 +11,8 @@
 
 use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use parry3d::math::Vector as PVector;
-use parry3d::query::{Ray, RayCast};
-use parry3d::shape::TriMesh;
+use parry3d::query::Ray;
+use parry3d::shape::{CompositeShapeRef, TriMesh};
 use rand::Rng;
 use rayon::prelude::*;
 
@@ -434,14 +434,13 @@ impl DepthCamera {
                     .normalize();
                     let d = rot * d_cam;
                     let ray = Ray::new(porigin, PVector::new(d.x as f32, d.y as f32, d.z as f32));
-                    let Some(hit) =
-                        target
-                            .trimesh
-                            .cast_local_ray_and_get_normal(&ray, f32::MAX, false)
+                    // The composite cast reports the hit triangle (the sub-shape id) and the time of
+                    // impact without a per-hit normal: the grazing test uses the mesh's normals.
+                    let Some((t, toi)) =
+                        CompositeShapeRef(&target.trimesh).cast_local_ray(&ray, f32::MAX, false)
                     else {
                         continue;
                     };
-                    let t = hit.subshape;
                     if -d.dot(&target.normals[t as usize]) < p.cos_grazing {
                         continue;
                     }
@@ -449,7 +448,7 @@ impl DepthCamera {
                     if p.dropout > 0.0 && draws.uniform() < p.dropout {
                         continue;
                     }
-                    let range = f64::from(hit.time_of_impact);
+                    let range = f64::from(toi);
                     let z = range * d_cam.z;
                     let mut z_obs = z;
                     if p.noise {
