@@ -450,6 +450,10 @@ impl DepthCamera {
                     }
                     let range = f64::from(toi);
                     let z = range * d_cam.z;
+                    if z <= 0.0 {
+                        // The optical centre lies on the surface: no depth to measure.
+                        continue;
+                    }
                     let mut z_obs = z;
                     if p.noise {
                         z_obs += sigma_z(z) * draws.normal();
