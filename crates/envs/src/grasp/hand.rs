@@ -45,7 +45,7 @@
 //! 6 mm and no cloud point on a link's path slips between two of its points. The 25 × 21 mm
 //! cross-section of the real fingers is not modelled beyond that.
 
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI, TAU};
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
@@ -208,7 +208,7 @@ pub struct Closing {
 /// closing against it.
 #[derive(Debug)]
 pub struct ClosingCloud {
-    points: Vec<Point3<f64>>,
+    rows: Vec<[f64; 3]>,
     tree: Option<ImmutableKdTree<f64, 3>>,
 }
 
@@ -229,7 +229,7 @@ impl ClosingCloud {
         }
         if points.is_empty() {
             return Ok(ClosingCloud {
-                points: Vec::new(),
+                rows: Vec::new(),
                 tree: None,
             });
         }
@@ -237,7 +237,7 @@ impl ClosingCloud {
         let tree = ImmutableKdTree::new_from_slice(&rows)
             .map_err(|e| EnvError::param("points", rows.len(), format!("k-d tree: {e}")))?;
         Ok(ClosingCloud {
-            points: points.to_vec(),
+            rows,
             tree: Some(tree),
         })
     }
@@ -257,12 +257,39 @@ impl ClosingCloud {
 }
 
 /// A cloud point in a finger's plane coordinates: `(a, b)` in the plane with the link direction
-/// at angle `ψ` being `(cos ψ, sin ψ)`, and the squared out-of-plane offset.
+/// at angle `ψ` being `(cos ψ, sin ψ)`, its polar form, and the squared out-of-plane offset.
 #[derive(Debug, Clone, Copy)]
 struct PlanePoint {
     a: f64,
     b: f64,
     h2: f64,
+    /// `hypot(a, b)`.
+    rho: f64,
+}
+
+/// Largest error of [`atan2_approx`] (radians), with margin; checked by a unit test.
+const ATAN2_APPROX_ERROR: f64 = 0.005;
+
+/// `atan2(y, x)` within [`ATAN2_APPROX_ERROR`], for pruning only: on the first octant
+/// `atan r ≈ r (π/4 + 0.273 (1 − r))` (max error ≈ 0.0038 rad), unfolded by symmetry.
+fn atan2_approx(y: f64, x: f64) -> f64 {
+    let (ax, ay) = (x.abs(), y.abs());
+    if ax == 0.0 && ay == 0.0 {
+        return 0.0;
+    }
+    let (r, swap) = if ay > ax {
+        (ax / ay, true)
+    } else {
+        (ay / ax, false)
+    };
+    let mut t = r * (FRAC_PI_4 + 0.273 * (1.0 - r));
+    if swap {
+        t = FRAC_PI_2 - t;
+    }
+    if x < 0.0 {
+        t = PI - t;
+    }
+    if y < 0.0 { -t } else { t }
 }
 
 /// The first angle in `[lo, hi]` at which a point rotating on a circle of radius `s` about the
@@ -402,16 +429,18 @@ impl BarrettHand {
     /// against `cloud`, each finger from open (θ = φ = 0) as described in the module
     /// documentation, and reads the contacts off the final configuration.
     ///
-    /// The sweep is analytic. Per finger, one k-d tree range query (a ball around the proximal
-    /// joint of radius reach + contact distance) collects the candidates, and those more than
-    /// the contact distance off the finger's plane are dropped (the finger moves in its plane).
-    /// A proximal point moves on a circle about the proximal joint and a distal point, once the
+    /// The sweep is analytic. Per finger, the candidates are the cloud points within reach of
+    /// its proximal joint and within the contact distance of its closing plane (one pass over
+    /// the packed cloud: the thin slab, not a ball, is what prunes an object-sized cloud). A
+    /// proximal point moves on a circle about the proximal joint and a distal point, once the
     /// proximal link stops, on a circle about the distal joint: each candidate's contact angle
     /// is then closed-form. A distal point under the coupled drive traces
     /// `70 (cos θ, sin θ) + t (cos(4θ/3 + 42°), sin(4θ/3 + 42°))` (mm, defaults), whose speed
     /// is at most `L_p + 4t/3`; its contact angle comes from conservative advancement (step
-    /// `θ += (distance − c) / (L_p + 4t/3)`, which cannot step past a contact), stopped within
-    /// 0.1 µm of contact. The first contact over all candidates stops the link.
+    /// `θ += (distance − c) / (L_p + 4t/3)`, which cannot step past a contact), started at an
+    /// angular lower bound and stopped within 0.1 µm of contact. The first contact over all
+    /// candidates stops the link. The contacts are then read with one k-d tree nearest-point
+    /// query per finger point.
     ///
     /// Errors: `spread` outside `[0, spread_max]`.
     pub fn close(
@@ -456,61 +485,84 @@ impl BarrettHand {
         let u_w = pose * u;
         let z_w = pose * Vector3::z();
         let w_w = u_w.cross(&z_w);
-        let reach = p.proximal_length + p.distal_length + c;
+        let reach2 = (p.proximal_length + p.distal_length + c).powi(2);
         buf.clear();
-        if let Some(tree) = &cloud.tree {
-            for r in tree
-                .query(&[j_w.x, j_w.y, j_w.z])
-                .within::<SquaredEuclidean<f64>>(reach * reach)
-                .unsorted()
-                .execute()
-                .iter()
-            {
-                let d = cloud.points[r.item as usize] - j_w;
-                let h = d.dot(&w_w);
-                if h.abs() <= c {
-                    buf.push(PlanePoint {
-                        a: d.dot(&z_w),
-                        b: -d.dot(&u_w),
-                        h2: h * h,
-                    });
-                }
+        // The finger moves in its plane, so only points within `c` of that plane can touch it.
+        // That slab is the selective filter: a ball around the swept region holds most of an
+        // object-sized cloud, so one linear pass over the packed coordinates beats a range
+        // query (the k-d tree serves the nearest-point reads of the contacts).
+        let (jw, zw, uw, ww) = (j_w.coords, z_w, u_w, w_w);
+        for q in &cloud.rows {
+            let d = Vector3::new(q[0] - jw.x, q[1] - jw.y, q[2] - jw.z);
+            let h = d.dot(&ww);
+            if h.abs() <= c && d.norm_squared() <= reach2 {
+                let (a, b) = (d.dot(&zw), -d.dot(&uw));
+                buf.push(PlanePoint {
+                    a,
+                    b,
+                    h2: h * h,
+                    rho: (a * a + b * b).sqrt(),
+                });
             }
         }
-        // Phase 1: the coupled drive, θ from 0 to proximal_max with φ = θ/3.
+        // Phase 1: the coupled drive, θ from 0 to proximal_max with φ = θ/3. The proximal
+        // points first (closed form), so that their first contact bounds the distal search.
         let theta_max = p.proximal_max;
+        // A candidate whose lower bound on its contact angle lies past the best contact found so
+        // far is skipped (visiting candidates in order of that bound, even by a counting sort,
+        // measured slower than the work it saved on object-sized clouds). A point within
+        // c of a candidate lies within μ = asin(c/ρ) ≤ (π/2)(c/ρ) of its polar angle α, and a
+        // proximal point at angle θ has polar angle θ: no proximal contact before α − μ. A
+        // distal point's polar angle is at most θ + off_max: no distal contact before
+        // α − μ − off_max. α is taken in [0, 2π) (near 2π the bound reaches back to 0) and
+        // comes from the approximation, widened by its error bound.
+        let bound = |q: &PlanePoint, off: f64| {
+            let mu = if q.rho > c { FRAC_PI_2 * c / q.rho } else { PI } + ATAN2_APPROX_ERROR;
+            let alpha = atan2_approx(q.b, q.a);
+            let alpha = if alpha < 0.0 { alpha + TAU } else { alpha };
+            if alpha + mu >= TAU {
+                0.0
+            } else {
+                (alpha - mu - off).max(0.0)
+            }
+        };
+        let reach_p2 = (self.point_arc(PROXIMAL_POINTS - 1) + c).powi(2);
         let mut theta_prox = f64::INFINITY;
-        let mut theta_dist = f64::INFINITY;
-        let r_min = |t: f64| {
-            (p.proximal_length.powi(2)
-                + t * t
-                + 2.0 * p.proximal_length * t * (p.distal_bend + theta_max / 3.0).cos())
-            .max(0.0)
-            .sqrt()
-        };
-        let r_max = |t: f64| {
-            (p.proximal_length.powi(2) + t * t + 2.0 * p.proximal_length * t * p.distal_bend.cos())
-                .sqrt()
-        };
         for q in buf.iter() {
-            let rho = q.a.hypot(q.b);
+            if q.rho * q.rho + q.h2 > reach_p2 {
+                continue;
+            }
+            let lo = bound(q, 0.0);
+            if lo > theta_prox.min(theta_max) {
+                continue;
+            }
             let alpha = q.b.atan2(q.a);
             for k in 0..PROXIMAL_POINTS {
                 let hi = theta_prox.min(theta_max);
-                if let Some(th) = circle_entry(self.point_arc(k), rho, alpha, q.h2, c, 0.0, hi) {
+                if let Some(th) = circle_entry(self.point_arc(k), q.rho, alpha, q.h2, c, lo, hi) {
                     theta_prox = theta_prox.min(th);
                 }
             }
-            let dist = (rho * rho + q.h2).sqrt();
-            for k in PROXIMAL_POINTS..POINTS_PER_FINGER {
-                let t = self.point_arc(k) - p.proximal_length;
-                if dist < r_min(t) - c || dist > r_max(t) + c {
-                    continue;
-                }
-                let hi = theta_dist.min(theta_prox).min(theta_max);
-                if let Some(th) = self.coupled_entry(k, t, q, hi) {
-                    theta_dist = theta_dist.min(th);
-                }
+        }
+        // The distal points' angular offset from the proximal link, atan2(t sin ω, L_p + t cos ω)
+        // with ω = bend + θ/3, grows with t and ω while ω ≤ π/2: its largest value is at t = L_d,
+        // θ = proximal_max. Past π/2 we give up the angular bound.
+        let omega_max = p.distal_bend + theta_max / 3.0;
+        let off_max = if omega_max <= PI / 2.0 {
+            (p.distal_length * omega_max.sin())
+                .atan2(p.proximal_length + p.distal_length * omega_max.cos())
+        } else {
+            PI
+        };
+        let mut theta_dist = f64::INFINITY;
+        for q in buf.iter() {
+            let hi = theta_dist.min(theta_prox).min(theta_max);
+            let lo = bound(q, off_max);
+            if lo > hi {
+                continue;
+            }
+            if let Some(th) = self.coupled_entry(q, lo, hi) {
+                theta_dist = theta_dist.min(th);
             }
         }
         if theta_dist < theta_prox && theta_dist <= theta_max {
@@ -529,9 +581,14 @@ impl BarrettHand {
         let psi0 = theta + p.distal_bend + theta / 3.0;
         let psi_max = theta + p.distal_bend + p.distal_max;
         let mut psi = psi_max;
+        let reach_d2 = (p.distal_length + c).powi(2);
         for q in buf.iter() {
             let (a, b) = (q.a - ka, q.b - kb);
-            let rho = a.hypot(b);
+            let rho2 = a * a + b * b;
+            if rho2 > reach_d2 {
+                continue;
+            }
+            let rho = rho2.sqrt();
             let alpha = b.atan2(a);
             for k in PROXIMAL_POINTS..POINTS_PER_FINGER {
                 let t = self.point_arc(k) - p.proximal_length;
@@ -551,16 +608,48 @@ impl BarrettHand {
         }
     }
 
-    /// First coupled-drive angle in `[0, hi]` at which distal point `k` (at `t` past the distal
-    /// joint) comes within the contact distance of `q`, by conservative advancement.
-    fn coupled_entry(&self, k: usize, t: f64, q: &PlanePoint, hi: f64) -> Option<f64> {
-        let c = self.params.contact_distance;
+    /// First coupled-drive angle in `[lo, hi]` at which a distal point comes within the contact
+    /// distance of `q`, by conservative advancement over the 5 distal points together (the
+    /// smallest gap over the speed bound of the fastest point), or `None`.
+    fn coupled_entry(&self, q: &PlanePoint, lo: f64, hi: f64) -> Option<f64> {
+        let p = &self.params;
+        let c = p.contact_distance;
+        let dist = (q.rho * q.rho + q.h2).sqrt();
+        // Distal point at t past the distal joint is |P|² = L_p² + t² + 2 L_p t cos ω from the
+        // proximal joint, ω = bend + θ/3 ∈ [bend, bend + proximal_max/3]: points whose annulus
+        // misses the candidate by more than c never touch it.
+        let (cw0, cw1) = (
+            p.distal_bend.cos(),
+            (p.distal_bend + p.proximal_max / 3.0).cos(),
+        );
+        let mut ts = [0.0; POINTS_PER_FINGER - PROXIMAL_POINTS];
+        let mut n = 0;
+        let mut t_max: f64 = 0.0;
+        for k in PROXIMAL_POINTS..POINTS_PER_FINGER {
+            let t = self.point_arc(k) - p.proximal_length;
+            let r = |cw: f64| p.proximal_length.powi(2) + t * t + 2.0 * p.proximal_length * t * cw;
+            let (r_a, r_b) = (r(cw0).max(0.0).sqrt(), r(cw1).max(0.0).sqrt());
+            if dist >= r_a.min(r_b) - c && dist <= r_a.max(r_b) + c {
+                ts[n] = t;
+                n += 1;
+                t_max = t_max.max(t);
+            }
+        }
+        if n == 0 {
+            return None;
+        }
         // |dP/dθ| ≤ L_p + t · d(4θ/3)/dθ.
-        let speed = self.params.proximal_length + t * 4.0 / 3.0;
-        let mut theta = 0.0;
+        let speed = p.proximal_length + t_max * 4.0 / 3.0;
+        let mut theta = lo;
         loop {
-            let (a, b) = self.plane_point(k, theta, theta / 3.0);
-            let gap = ((a - q.a).powi(2) + (b - q.b).powi(2) + q.h2).sqrt() - c;
+            let (st, ct) = theta.sin_cos();
+            let (sp, cp) = (theta * (4.0 / 3.0) + p.distal_bend).sin_cos();
+            let (ka, kb) = (p.proximal_length * ct - q.a, p.proximal_length * st - q.b);
+            let d2 = ts[..n]
+                .iter()
+                .map(|&t| (ka + t * cp).powi(2) + (kb + t * sp).powi(2))
+                .fold(f64::INFINITY, f64::min);
+            let gap = (d2 + q.h2).sqrt() - c;
             if gap <= ADVANCE_TOLERANCE {
                 return Some(theta);
             }
@@ -622,4 +711,36 @@ pub fn hand_pose(
         Translation3::from(approach_point.coords),
         UnitQuaternion::from_rotation_matrix(&rot),
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn atan2_approx_is_within_its_error_bound() {
+        let n = 100_000;
+        for i in 0..n {
+            let a = -PI + TAU * i as f64 / n as f64;
+            for r in [1e-3, 1.0, 7.0] {
+                let (y, x) = (r * a.sin(), r * a.cos());
+                let err = (atan2_approx(y, x) - y.atan2(x) + PI).rem_euclid(TAU) - PI;
+                assert!(err.abs() <= ATAN2_APPROX_ERROR - 1e-3, "{a}: {err}");
+            }
+        }
+        assert_eq!(atan2_approx(0.0, 0.0), 0.0);
+    }
+
+    #[test]
+    fn circle_entry_matches_the_law_of_cosines() {
+        // A point 40 mm out at 60°, circle radius 36 mm, contact distance 6 mm.
+        let kappa: f64 = (36.0 * 36.0 + 40.0 * 40.0 - 36.0) / (2.0 * 36.0 * 40.0);
+        let e = circle_entry(36.0, 40.0, PI / 3.0, 0.0, 6.0, 0.0, PI).unwrap();
+        assert!((e - (PI / 3.0 - kappa.acos())).abs() < 1e-12);
+        assert_eq!(circle_entry(36.0, 40.0, PI / 3.0, 0.0, 6.0, 0.0, 0.5), None);
+        assert_eq!(circle_entry(36.0, 40.0, 0.1, 0.0, 6.0, 0.0, 1.0), Some(0.0));
+        assert_eq!(circle_entry(36.0, 50.0, 1.0, 0.0, 6.0, 0.0, PI), None);
+        // Behind the start: reached only after going round.
+        assert_eq!(circle_entry(36.0, 40.0, -1.0, 0.0, 6.0, 0.0, PI), None);
+    }
 }
