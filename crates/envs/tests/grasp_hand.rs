@@ -388,8 +388,23 @@ proptest! {
             .collect();
         let r = h.close(&ClosingCloud::new(&cloud).unwrap(), &pose, spread).unwrap();
         let step = 2e-3;
+        // A reference that steps past a graze (a point that the finger's contact ball barely
+        // reaches between two steps) disagrees with the exact answer; a reference with a
+        // contact distance 0.1 mm larger does not miss it. Where the two references agree, the
+        // analytic sweep must agree with them within the step; where they do not, the case is
+        // a graze, which the step cannot decide.
+        let wide = HandParams {
+            contact_distance: h.params().contact_distance + 1e-4,
+            ..*h.params()
+        }
+        .check()
+        .unwrap();
         for f in 0..3 {
             let e = reference(&h, &cloud, &pose, spread, f, step);
+            let w = reference(&wide, &cloud, &pose, spread, f, step);
+            if (e.proximal - w.proximal).abs() > step || (e.distal - w.distal).abs() > step {
+                continue;
+            }
             prop_assert!((r.joints[f].proximal - e.proximal).abs() <= step,
                 "finger {}: {:?} vs {:?}", f, r.joints[f], e);
             prop_assert!((r.joints[f].distal - e.distal).abs() <= step,

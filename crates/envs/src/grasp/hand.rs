@@ -157,7 +157,28 @@ impl HandParams {
                 ),
             ));
         }
-        Ok(BarrettHand { params: *self })
+        // A distal point at t past the distal joint is |P|² = L_p² + t² + 2 L_p t cos ω from the
+        // proximal joint, ω = bend + θ/3 ∈ [bend, bend + proximal_max/3], monotone in ω there.
+        let (lp, tot) = (
+            self.proximal_length,
+            self.proximal_length + self.distal_length,
+        );
+        let (cw0, cw1) = (
+            self.distal_bend.cos(),
+            (self.distal_bend + self.proximal_max / 3.0).cos(),
+        );
+        let mut rings = [[0.0; 3]; POINTS_PER_FINGER - PROXIMAL_POINTS];
+        for (i, ring) in rings.iter_mut().enumerate() {
+            let k = PROXIMAL_POINTS + i;
+            let t = (k + 1) as f64 * tot / POINTS_PER_FINGER as f64 - lp;
+            let r = |cw: f64| (lp * lp + t * t + 2.0 * lp * t * cw).max(0.0).sqrt();
+            let (a, b) = (r(cw0), r(cw1));
+            *ring = [t, a.min(b), a.max(b)];
+        }
+        Ok(BarrettHand {
+            params: *self,
+            rings,
+        })
     }
 }
 
@@ -190,6 +211,9 @@ impl Palm {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BarrettHand {
     params: HandParams,
+    /// Per distal point: `t` past the distal joint and the radii `[r_lo, r_hi]` (from the
+    /// proximal joint) that the point covers under the coupled drive.
+    rings: [[f64; 3]; POINTS_PER_FINGER - PROXIMAL_POINTS],
 }
 
 /// The closing simulation's outcome.
@@ -554,8 +578,19 @@ impl BarrettHand {
         } else {
             PI
         };
+        let ring_lo2 = (self
+            .rings
+            .iter()
+            .map(|r| r[1])
+            .fold(f64::INFINITY, f64::min)
+            - c)
+            .max(0.0)
+            .powi(2);
         let mut theta_dist = f64::INFINITY;
         for q in buf.iter() {
+            if q.rho * q.rho + q.h2 < ring_lo2 {
+                continue;
+            }
             let hi = theta_dist.min(theta_prox).min(theta_max);
             let lo = bound(q, off_max);
             if lo > hi {
@@ -615,21 +650,12 @@ impl BarrettHand {
         let p = &self.params;
         let c = p.contact_distance;
         let dist = (q.rho * q.rho + q.h2).sqrt();
-        // Distal point at t past the distal joint is |P|² = L_p² + t² + 2 L_p t cos ω from the
-        // proximal joint, ω = bend + θ/3 ∈ [bend, bend + proximal_max/3]: points whose annulus
-        // misses the candidate by more than c never touch it.
-        let (cw0, cw1) = (
-            p.distal_bend.cos(),
-            (p.distal_bend + p.proximal_max / 3.0).cos(),
-        );
+        // Points whose ring of radii misses the candidate by more than c never touch it.
         let mut ts = [0.0; POINTS_PER_FINGER - PROXIMAL_POINTS];
         let mut n = 0;
         let mut t_max: f64 = 0.0;
-        for k in PROXIMAL_POINTS..POINTS_PER_FINGER {
-            let t = self.point_arc(k) - p.proximal_length;
-            let r = |cw: f64| p.proximal_length.powi(2) + t * t + 2.0 * p.proximal_length * t * cw;
-            let (r_a, r_b) = (r(cw0).max(0.0).sqrt(), r(cw1).max(0.0).sqrt());
-            if dist >= r_a.min(r_b) - c && dist <= r_a.max(r_b) + c {
+        for &[t, r_lo, r_hi] in &self.rings {
+            if dist >= r_lo - c && dist <= r_hi + c {
                 ts[n] = t;
                 n += 1;
                 t_max = t_max.max(t);
