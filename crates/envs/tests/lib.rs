@@ -1,8 +1,8 @@
 //! Integration tests of envs.
 
 mod garnet;
-mod grasp_hand;
 mod grasp_camera;
-mod gridworld;
+mod grasp_hand;
 mod grasp_objects;
+mod gridworld;
 mod smoothness;
