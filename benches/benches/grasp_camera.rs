@@ -9,44 +9,10 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use envs::grasp::{CameraParams, CloudParams, DepthCamera, Mesh, ScanTarget};
+use envs::grasp::{CameraParams, CloudParams, DepthCamera, Mesh, ScanTarget, sphere_mesh};
 use nalgebra::{Point3, Vector3};
 use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
-
-/// A UV sphere with outward normals.
-fn sphere(c: Point3<f64>, r: f64, n_lat: u32, n_lon: u32) -> Mesh {
-    use std::f64::consts::{PI, TAU};
-    let mut vs = vec![c + Vector3::new(0.0, 0.0, r)];
-    for i in 1..n_lat {
-        let th = PI * f64::from(i) / f64::from(n_lat);
-        for j in 0..n_lon {
-            let ph = TAU * f64::from(j) / f64::from(n_lon);
-            vs.push(c + r * Vector3::new(th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()));
-        }
-    }
-    vs.push(c - Vector3::new(0.0, 0.0, r));
-    let south = vs.len() as u32 - 1;
-    let ring = |i: u32, j: u32| 1 + (i - 1) * n_lon + j % n_lon;
-    let mut tris = Vec::new();
-    for j in 0..n_lon {
-        tris.push([0, ring(1, j), ring(1, j + 1)]);
-        tris.push([south, ring(n_lat - 1, j + 1), ring(n_lat - 1, j)]);
-    }
-    for i in 1..n_lat - 1 {
-        for j in 0..n_lon {
-            let (a, b, c2, d) = (
-                ring(i, j),
-                ring(i, j + 1),
-                ring(i + 1, j),
-                ring(i + 1, j + 1),
-            );
-            tris.push([a, c2, d]);
-            tris.push([a, d, b]);
-        }
-    }
-    Mesh::new(vs, tris).expect("valid sphere")
-}
 
 /// An axis-aligned box with outward normals.
 fn cuboid(c: Point3<f64>, h: Vector3<f64>) -> Mesh {
@@ -78,7 +44,8 @@ fn capture(c: &mut Criterion) {
     let centre = Point3::new(0.0, 0.0, 0.0);
     let cam =
         DepthCamera::look_at(params, centre, Vector3::new(1.0, 0.3, 0.6), 0.6).expect("valid view");
-    let sphere = ScanTarget::from_mesh(&sphere(centre, 0.25, 64, 128)).expect("valid target");
+    let sphere = ScanTarget::from_mesh(&sphere_mesh(centre, 0.25, 64, 128).expect("valid sphere"))
+        .expect("valid target");
     let block = ScanTarget::from_mesh(&cuboid(centre, Vector3::new(0.25, 0.2, 0.18)))
         .expect("valid target");
     let mut group = c.benchmark_group("grasp_capture_640x480");
@@ -100,7 +67,8 @@ fn processing(c: &mut Criterion) {
     let centre = Point3::new(0.0, 0.0, 0.0);
     let cam =
         DepthCamera::look_at(params, centre, Vector3::new(1.0, 0.3, 0.6), 0.6).expect("valid view");
-    let target = ScanTarget::from_mesh(&sphere(centre, 0.25, 64, 128)).expect("valid target");
+    let target = ScanTarget::from_mesh(&sphere_mesh(centre, 0.25, 64, 128).expect("valid sphere"))
+        .expect("valid target");
     let raw = cam.capture(&target, &mut ChaCha8Rng::seed_from_u64(3));
     // The voxel edge that leaves about 5 000 points: start from the visible hemisphere's area
     // (2π r² / 5000) and rescale by the count a few times.

@@ -1,7 +1,7 @@
 //! The depth camera and cloud processing of the grasp environment, on hand-built meshes (a
 //! plane, boxes, a sphere) whose images are known analytically.
 
-use envs::grasp::{CameraParams, DepthCamera, GraspObject, Mesh, ScanTarget, sigma_z};
+use envs::grasp::{CameraParams, DepthCamera, GraspObject, Mesh, ScanTarget, sigma_z, sphere_mesh};
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
@@ -35,40 +35,6 @@ fn cuboid(c: Point3<f64>, h: Vector3<f64>) -> (Vec<Point3<f64>>, Vec<[u32; 3]>) 
         [1, 3, 5],
         [3, 7, 5], // x+
     ];
-    (vs, tris)
-}
-
-/// A UV sphere, outward normals.
-fn sphere(c: Point3<f64>, r: f64, n_lat: u32, n_lon: u32) -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
-    use std::f64::consts::{PI, TAU};
-    let mut vs = vec![c + Vector3::new(0.0, 0.0, r)];
-    for i in 1..n_lat {
-        let th = PI * f64::from(i) / f64::from(n_lat);
-        for j in 0..n_lon {
-            let ph = TAU * f64::from(j) / f64::from(n_lon);
-            vs.push(c + r * Vector3::new(th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()));
-        }
-    }
-    vs.push(c - Vector3::new(0.0, 0.0, r));
-    let south = vs.len() as u32 - 1;
-    let ring = |i: u32, j: u32| 1 + (i - 1) * n_lon + j % n_lon;
-    let mut tris = Vec::new();
-    for j in 0..n_lon {
-        tris.push([0, ring(1, j), ring(1, j + 1)]);
-        tris.push([south, ring(n_lat - 1, j + 1), ring(n_lat - 1, j)]);
-    }
-    for i in 1..n_lat - 1 {
-        for j in 0..n_lon {
-            let (a, b, c2, d) = (
-                ring(i, j),
-                ring(i, j + 1),
-                ring(i + 1, j),
-                ring(i + 1, j + 1),
-            );
-            tris.push([a, c2, d]);
-            tris.push([a, d, b]);
-        }
-    }
     (vs, tris)
 }
 
@@ -244,7 +210,7 @@ fn a_box_hidden_behind_another_yields_no_point() {
 fn a_sphere_is_sampled_on_its_surface_from_every_ring_view() {
     let c = Point3::new(0.0, 0.0, 0.1);
     let r = 0.1;
-    let m = mesh(sphere(c, r, 24, 48));
+    let m = sphere_mesh(c, r, 24, 48).unwrap();
     let target = ScanTarget::from_mesh(&m).unwrap();
     let params = CameraParams::new()
         .resolution(160, 120)
@@ -273,7 +239,7 @@ fn a_sphere_is_sampled_on_its_surface_from_every_ring_view() {
 
 #[test]
 fn captures_are_reproducible_for_a_seed_whatever_the_thread_count() {
-    let m = mesh(sphere(Point3::new(0.0, 0.0, 0.8), 0.2, 16, 32));
+    let m = sphere_mesh(Point3::new(0.0, 0.0, 0.8), 0.2, 16, 32).unwrap();
     let target = ScanTarget::from_mesh(&m).unwrap();
     let cam = camera(CameraParams::new().resolution(200, 150).focal(164.0));
     let a = cam.capture(&target, &mut ChaCha8Rng::seed_from_u64(9));
@@ -405,7 +371,7 @@ fn sphere_normals_are_radial_and_face_the_camera() {
 
     // From a capture: the visible half of a tessellated sphere, normals towards the camera and
     // within the facet angle of the radial direction.
-    let m = mesh(sphere(c, 0.1, 32, 64));
+    let m = sphere_mesh(c, 0.1, 32, 64).unwrap();
     let params = CameraParams::new()
         .resolution(160, 120)
         .focal(131.25)

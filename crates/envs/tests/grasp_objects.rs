@@ -667,3 +667,24 @@ fn procedural_boxes_are_closed_and_exact() {
         ));
     }
 }
+
+#[test]
+fn spheres_are_closed_with_every_vertex_on_the_sphere() {
+    let c = nalgebra::Point3::new(0.1, -0.2, 0.3);
+    let m = envs::grasp::sphere_mesh(c, 0.05, 8, 12).unwrap();
+    assert_watertight(m.triangles());
+    // 7 interior rings of 12 vertices plus two poles; 12 · 2 pole fans + 12 · 6 · 2 quads.
+    assert_eq!(m.vertices().len(), 7 * 12 + 2);
+    assert_eq!(m.triangles().len(), 2 * 12 + 12 * 6 * 2);
+    for v in m.vertices() {
+        assert!(((v - c).norm() - 0.05).abs() < 1e-15);
+    }
+    // Outward: each triangle's normal points away from the centre.
+    for t in 0..m.triangles().len() {
+        let [a, b, d] = m.triangle(t);
+        let centroid = (a.coords + b.coords + d.coords) / 3.0;
+        assert!(m.triangle_normal(t).dot(&(centroid - c.coords)) > 0.0);
+    }
+    assert!(envs::grasp::sphere_mesh(c, 0.0, 8, 12).is_err());
+    assert!(envs::grasp::sphere_mesh(c, 1.0, 1, 12).is_err());
+}

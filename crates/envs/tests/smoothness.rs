@@ -111,10 +111,48 @@ fn smooth_policies_have_lower_regularised_bellman_error() {
                 .rho(rho);
             let be_smooth = bellman_error(&grid, &smooth, &params);
             let be_shuffled = bellman_error(&grid, &shuffled, &params);
+            eprintln!(
+                "seed {seed}, {norm:?} + {reg:?}, ρ = {rho}: smooth {be_smooth:.3}, shuffled {be_shuffled:.3} (smoothness {structured:.2} vs {rough:.2})"
+            );
             assert!(
                 be_smooth < be_shuffled,
                 "seed {seed}, {norm:?} + {reg:?} ρ = {rho}: smooth {be_smooth} ≥ shuffled {be_shuffled}"
             );
         }
     }
+}
+
+/// The confound the bordered grids avoid: with entry rewards (goals that pay), the shuffled
+/// policy collects less reward, has smaller values and pays a smaller penalty, and on this grid
+/// of the smooth family it scores *below* the optimum.
+#[test]
+fn entry_rewards_can_favour_the_shuffle() {
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let grid = envs::GridFamilyParams::smooth(10, 10)
+        .check()
+        .unwrap()
+        .sample(&mut rng)
+        .unwrap();
+    let smooth = backward_induction(grid.mdp())
+        .unwrap()
+        .policy
+        .step(0)
+        .actions()
+        .to_vec();
+    let movable: Vec<usize> = (0..smooth.len()).filter(|&s| !grid.terminal()[s]).collect();
+    let mut picked: Vec<u32> = movable.iter().map(|&s| smooth[s]).collect();
+    picked.shuffle(&mut rng);
+    let mut shuffled = smooth.clone();
+    for (&s, &a) in movable.iter().zip(&picked) {
+        shuffled[s] = a;
+    }
+    let params = BellmanParams::new()
+        .gamma(grid.mdp().gamma())
+        .norm(BellmanNorm::L1)
+        .regularizer(Regularizer::L1)
+        .rho(0.1);
+    let be_smooth = bellman_error(&grid, &smooth, &params);
+    let be_shuffled = bellman_error(&grid, &shuffled, &params);
+    eprintln!("entry rewards: smooth {be_smooth:.3}, shuffled {be_shuffled:.3}");
+    assert!(be_shuffled < be_smooth);
 }

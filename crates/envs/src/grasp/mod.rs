@@ -23,4 +23,4 @@ pub use hand::{
     Palm, hand_pose,
 };
 // objects re-exports
-pub use objects::{BoxShape, CupShape, MugShape, PanShape, load_object};
+pub use objects::{BoxShape, CupShape, MugShape, PanShape, load_object, sphere_mesh};

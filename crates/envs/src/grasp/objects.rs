@@ -16,7 +16,7 @@ use crate::error::EnvError;
 
 mod procedural;
 
-pub use procedural::{BoxShape, CupShape, MugShape, PanShape};
+pub use procedural::{BoxShape, CupShape, MugShape, PanShape, sphere_mesh};
 
 /// Reads the object described by the sidecar file `sidecar` (a `<stem>.object.toml`): parses
 /// the sidecar, loads the mesh it names (relative to the sidecar's folder; the format follows

@@ -196,6 +196,41 @@ impl MugShape {
     }
 }
 
+/// A UV sphere of radius `radius` around `centre`: the surface of revolution of a semicircle
+/// ([`revolve`]), with `rings ≥ 2` latitude bands (vertices at polar angles `πi/rings`) and
+/// `segments ≥ 3` around the axis; closed, triangles oriented outwards. A test and bench shape
+/// for the camera and the hand.
+pub fn sphere_mesh(
+    centre: Point3<f64>,
+    radius: f64,
+    rings: usize,
+    segments: usize,
+) -> Result<Mesh, EnvError> {
+    if !(radius.is_finite() && radius > 0.0) {
+        return Err(EnvError::param("radius", radius, "must be finite and > 0"));
+    }
+    if rings < 2 || segments < 3 {
+        return Err(EnvError::param(
+            "rings",
+            format!("{rings} rings, {segments} segments"),
+            "a sphere needs at least 2 rings and 3 segments",
+        ));
+    }
+    // From the south pole to the north pole: counter-clockwise in the (r, z) half-plane.
+    let profile: Vec<(f64, f64)> = (0..=rings)
+        .map(|i| {
+            let theta = std::f64::consts::PI * i as f64 / rings as f64;
+            (radius * theta.sin(), -radius * theta.cos())
+        })
+        .collect();
+    let (mut vertices, mut triangles) = (Vec::new(), Vec::new());
+    revolve(&profile, segments, &mut vertices, &mut triangles);
+    for v in &mut vertices {
+        *v += centre.coords;
+    }
+    Mesh::new(vertices, triangles)
+}
+
 /// The closed surface swept by revolving the profile `(r, z)` about the `z` axis with `n`
 /// segments (vertices at angles `2πi/n`). The profile runs counter-clockwise in the `(r, z)`
 /// half-plane and starts and ends on the axis (`r = 0`): those two points become poles closed
