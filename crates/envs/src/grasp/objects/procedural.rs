@@ -197,7 +197,7 @@ impl MugShape {
 }
 
 /// A UV sphere of radius `radius` around `centre`: the surface of revolution of a semicircle
-/// ([`revolve`]), with `rings ≥ 2` latitude bands (vertices at polar angles `πi/rings`) and
+/// (`revolve`), with `rings ≥ 2` latitude bands (vertices at polar angles `πi/rings`) and
 /// `segments ≥ 3` around the axis; closed, triangles oriented outwards. A test and bench shape
 /// for the camera and the hand.
 pub fn sphere_mesh(
