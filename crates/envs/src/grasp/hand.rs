@@ -278,6 +278,11 @@ impl ClosingCloud {
                 .sqrt(),
         }
     }
+
+    /// The cloud's points as `[x, y, z]` rows, in the order given to [`ClosingCloud::new`].
+    pub fn coordinates(&self) -> &[[f64; 3]] {
+        &self.rows
+    }
 }
 
 /// A cloud point in a finger's plane coordinates: `(a, b)` in the plane with the link direction
@@ -475,9 +480,10 @@ impl BarrettHand {
     ) -> Result<Closing, EnvError> {
         self.check_angle("spread", spread, self.params.spread_max)?;
         let mut joints = [FingerJoints::default(); 3];
-        let mut buf = Vec::new();
-        for (f, j) in joints.iter_mut().enumerate() {
-            *j = self.close_finger(cloud, pose, spread, f, &mut buf);
+        let mut bufs: [Vec<PlanePoint>; 3] = Default::default();
+        self.candidates(cloud, pose, spread, &mut bufs);
+        for (j, buf) in joints.iter_mut().zip(&bufs) {
+            *j = self.close_finger(buf);
         }
         let points = self.finger_points(spread, &joints)?;
         let c = self.params.contact_distance + CONTACT_SLACK;
@@ -494,41 +500,71 @@ impl BarrettHand {
         })
     }
 
-    fn close_finger(
+    /// The candidates of each finger: the cloud points within the contact distance of its
+    /// closing plane and within reach of its proximal joint, in the finger's plane coordinates.
+    ///
+    /// The finger moves in its plane, so only points within `c` of that plane can touch it.
+    /// That slab is the selective filter: a ball around the swept region holds most of an
+    /// object-sized cloud, so one linear pass over the packed coordinates beats a range query
+    /// (the k-d tree serves the nearest-point reads of the contacts). The pass maps each point
+    /// into the palm frame once and tests it against the three slabs there.
+    fn candidates(
         &self,
         cloud: &ClosingCloud,
         pose: &Isometry3<f64>,
         spread: f64,
-        finger: usize,
-        buf: &mut Vec<PlanePoint>,
-    ) -> FingerJoints {
+        bufs: &mut [Vec<PlanePoint>; 3],
+    ) {
         let p = &self.params;
         let c = p.contact_distance;
-        let (base, u) = self.finger_base(finger, spread);
-        let j_w = pose * base;
-        let u_w = pose * u;
-        let z_w = pose * Vector3::z();
-        let w_w = u_w.cross(&z_w);
         let reach2 = (p.proximal_length + p.distal_length + c).powi(2);
-        buf.clear();
-        // The finger moves in its plane, so only points within `c` of that plane can touch it.
-        // That slab is the selective filter: a ball around the swept region holds most of an
-        // object-sized cloud, so one linear pass over the packed coordinates beats a range
-        // query (the k-d tree serves the nearest-point reads of the contacts).
-        let (jw, zw, uw, ww) = (j_w.coords, z_w, u_w, w_w);
+        // Palm-from-world: x_palm = Rᵀ (x − t).
+        let r = pose.rotation.to_rotation_matrix().into_inner();
+        let t = pose.translation.vector;
+        let rt = r.transpose();
+        let o = -(rt * t);
+        let m = [
+            [rt[(0, 0)], rt[(0, 1)], rt[(0, 2)]],
+            [rt[(1, 0)], rt[(1, 1)], rt[(1, 2)]],
+            [rt[(2, 0)], rt[(2, 1)], rt[(2, 2)]],
+        ];
+        // Per finger: the proximal joint `j`, the outward direction `u` and the plane normal
+        // `w = u × z = (u_y, −u_x, 0)`, all in the palm plane.
+        let fingers: [(f64, f64, f64, f64); 3] = std::array::from_fn(|f| {
+            let (j, u) = self.finger_base(f, spread);
+            (j.x, j.y, u.x, u.y)
+        });
+        for b in bufs.iter_mut() {
+            b.clear();
+        }
         for q in &cloud.rows {
-            let d = Vector3::new(q[0] - jw.x, q[1] - jw.y, q[2] - jw.z);
-            let h = d.dot(&ww);
-            if h.abs() <= c && d.norm_squared() <= reach2 {
-                let (a, b) = (d.dot(&zw), -d.dot(&uw));
-                buf.push(PlanePoint {
-                    a,
-                    b,
-                    h2: h * h,
-                    rho: (a * a + b * b).sqrt(),
-                });
+            let x = m[0][0] * q[0] + m[0][1] * q[1] + m[0][2] * q[2] + o.x;
+            let y = m[1][0] * q[0] + m[1][1] * q[1] + m[1][2] * q[2] + o.y;
+            let z = m[2][0] * q[0] + m[2][1] * q[1] + m[2][2] * q[2] + o.z;
+            for (buf, &(jx, jy, ux, uy)) in bufs.iter_mut().zip(&fingers) {
+                let (dx, dy) = (x - jx, y - jy);
+                let h = dx * uy - dy * ux;
+                if h.abs() > c {
+                    continue;
+                }
+                let d2 = dx * dx + dy * dy + z * z;
+                if d2 <= reach2 {
+                    let (a, b) = (z, -(dx * ux + dy * uy));
+                    buf.push(PlanePoint {
+                        a,
+                        b,
+                        h2: h * h,
+                        rho: (a * a + b * b).sqrt(),
+                    });
+                }
             }
         }
+    }
+
+    /// Closes one finger from open against its candidates (from [`Self::candidates`]).
+    fn close_finger(&self, buf: &[PlanePoint]) -> FingerJoints {
+        let p = &self.params;
+        let c = p.contact_distance;
         // Phase 1: the coupled drive, θ from 0 to proximal_max with φ = θ/3. The proximal
         // points first (closed form), so that their first contact bounds the distal search.
         let theta_max = p.proximal_max;
