@@ -4,5 +4,6 @@ mod garnet;
 mod grasp_camera;
 mod grasp_hand;
 mod grasp_objects;
+mod grasp_render;
 mod gridworld;
 mod smoothness;

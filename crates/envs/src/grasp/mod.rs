@@ -8,6 +8,7 @@ mod cloud;
 mod hand;
 mod mesh;
 mod objects;
+mod render;
 
 pub use mesh::{GraspObject, Mesh, PointCloud};
 // camera re-exports
@@ -23,4 +24,11 @@ pub use hand::{
     Palm, hand_pose,
 };
 // objects re-exports
-pub use objects::{BoxShape, CupShape, MugShape, PanShape, load_object, sphere_mesh};
+pub use objects::{
+    BoxShape, CupShape, MeshFormat, MugShape, PanShape, load_object, parse_mesh, sphere_mesh,
+};
+// render re-exports
+pub use render::{
+    NEAR, PALETTE, PointColours, Polyline, Raster, RenderParams, RenderView, Rgb, Scene,
+    ValidRenderParams, hand_polylines, viridis,
+};

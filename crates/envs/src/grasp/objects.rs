@@ -182,6 +182,44 @@ pub fn load_object(sidecar: impl AsRef<Path>) -> Result<GraspObject, EnvError> {
     })
 }
 
+/// The format of a mesh file, for [`parse_mesh`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum MeshFormat {
+    /// Wavefront OBJ text (vertices, faces, groups).
+    Obj,
+    /// STL, ASCII or binary.
+    Stl,
+    /// PLY, ASCII or binary little-endian.
+    Ply,
+}
+
+/// Parses the bytes of a mesh file in `format`, as [`load_object`] does, into a validated
+/// [`Mesh`] in the file's own units and axes (no scaling, no change of up axis, no handle).
+/// `file` names the input in errors.
+///
+/// Errors: [`EnvError::Parse`] naming `file` (and the line, for text formats) for malformed
+/// input, text that is not UTF-8 (OBJ), or a mesh that fails [`Mesh::new`].
+pub fn parse_mesh(bytes: &[u8], format: MeshFormat, file: &str) -> Result<Mesh, EnvError> {
+    let raw = match format {
+        MeshFormat::Obj => {
+            let text = std::str::from_utf8(bytes).map_err(|e| EnvError::Parse {
+                file: file.to_string(),
+                line: None,
+                expected: format!("UTF-8 text ({e})"),
+            })?;
+            parse_obj(text, file)?
+        }
+        MeshFormat::Stl => parse_stl(bytes, file)?,
+        MeshFormat::Ply => parse_ply(bytes, file)?,
+    };
+    let vertices = raw.vertices.into_iter().map(Point3::from).collect();
+    Mesh::new(vertices, raw.triangles).map_err(|e| EnvError::Parse {
+        file: file.to_string(),
+        line: None,
+        expected: format!("a valid triangle mesh ({e})"),
+    })
+}
+
 /// The sidecar `<stem>.object.toml`, with spans so that errors can name lines.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
