@@ -5,5 +5,6 @@ mod grasp_camera;
 mod grasp_hand;
 mod grasp_objects;
 mod grasp_render;
+mod grasp_shapes;
 mod gridworld;
 mod smoothness;

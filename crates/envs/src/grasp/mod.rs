@@ -27,6 +27,11 @@ pub use hand::{
 pub use objects::{
     BoxShape, CupShape, MeshFormat, MugShape, PanShape, load_object, parse_mesh, sphere_mesh,
 };
+// shapes re-exports
+pub use objects::{
+    BottleShape, BucketShape, KettleShape, PROCEDURAL_KINDS, PitcherShape, RingMugShape,
+    TeapotShape, procedural_object,
+};
 // render re-exports
 pub use render::{
     NEAR, PALETTE, PointColours, Polyline, Raster, RenderParams, RenderView, Rgb, Scene,

@@ -15,8 +15,13 @@ use super::mesh::{GraspObject, Mesh};
 use crate::error::EnvError;
 
 mod procedural;
+mod shapes;
 
 pub use procedural::{BoxShape, CupShape, MugShape, PanShape, sphere_mesh};
+pub use shapes::{
+    BottleShape, BucketShape, KettleShape, PROCEDURAL_KINDS, PitcherShape, RingMugShape,
+    TeapotShape, procedural_object,
+};
 
 /// Reads the object described by the sidecar file `sidecar` (a `<stem>.object.toml`): parses
 /// the sidecar, loads the mesh it names (relative to the sidecar's folder; the format follows

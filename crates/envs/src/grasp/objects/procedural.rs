@@ -236,7 +236,7 @@ pub fn sphere_mesh(
 /// half-plane and starts and ends on the axis (`r = 0`): those two points become poles closed
 /// by fans. Triangles are oriented outwards: along the profile direction `d` and the angular
 /// direction `e_φ`, `e_φ × d` is the outward side of a counter-clockwise profile.
-fn revolve(
+pub(super) fn revolve(
     profile: &[(f64, f64)],
     n: usize,
     vertices: &mut Vec<Point3<f64>>,
@@ -276,7 +276,7 @@ fn revolve(
 /// stretched by `1/cos(θ/2)` in the path's plane, so that every straight piece is an exact
 /// prism cut by the mitre planes; outward orientation as in [`revolve`], with `u × T` for the
 /// radial `u` and the tangent `T`.
-fn sweep_tube(
+pub(super) fn sweep_tube(
     c: &[Point3<f64>],
     a: f64,
     n: usize,
@@ -326,7 +326,7 @@ fn sweep_tube(
 
 /// The closed cup of outer radius `r`, height `h` and wall (and bottom) thickness `t`, as a
 /// counter-clockwise `(r, z)` profile for [`revolve`].
-fn cup_profile(r: f64, h: f64, t: f64) -> [(f64, f64); 6] {
+pub(super) fn cup_profile(r: f64, h: f64, t: f64) -> [(f64, f64); 6] {
     [
         (0.0, 0.0),
         (r, 0.0),
@@ -339,7 +339,12 @@ fn cup_profile(r: f64, h: f64, t: f64) -> [(f64, f64); 6] {
 
 /// Checks that every named length is finite and positive, and that the wall is thinner than
 /// the radius and the height.
-fn check_cup(sizes: &[(&'static str, f64)], r: f64, h: f64, t: f64) -> Result<(), EnvError> {
+pub(super) fn check_cup(
+    sizes: &[(&'static str, f64)],
+    r: f64,
+    h: f64,
+    t: f64,
+) -> Result<(), EnvError> {
     for &(name, v) in sizes {
         if !(v.is_finite() && v > 0.0) {
             return Err(EnvError::param(name, v, "a finite positive length"));
