@@ -5,6 +5,7 @@
 //! The OBJ reader is our own rather than `tobj`'s: `tobj` splits a file into models and reports
 //! errors without line numbers, while we need each face's group and errors that name the line.
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use nalgebra::Point3;
@@ -133,8 +134,17 @@ pub fn load_object(sidecar: impl AsRef<Path>) -> Result<GraspObject, EnvError> {
             ));
         }
         (Some(groups), None) => {
+            // One pass over the triangles whatever the number of groups named (a pass per
+            // named group, and a linear search per name, were quadratic).
+            let index: HashMap<&str, usize> = raw
+                .groups
+                .iter()
+                .enumerate()
+                .map(|(k, n)| (n.as_str(), k))
+                .collect();
+            let mut wanted = vec![false; raw.groups.len()];
             for g in groups.get_ref() {
-                let Some(k) = raw.groups.iter().position(|n| n == g.get_ref()) else {
+                let Some(&k) = index.get(g.get_ref().as_str()) else {
                     return Err(at(
                         g.span(),
                         format!(
@@ -147,9 +157,15 @@ pub fn load_object(sidecar: impl AsRef<Path>) -> Result<GraspObject, EnvError> {
                         ),
                     ));
                 };
-                for (t, h) in handle.iter_mut().enumerate() {
-                    *h |= raw.group_sets[raw.tri_group_set[t] as usize].contains(&(k as u32));
-                }
+                wanted[k] = true;
+            }
+            let set_is_handle: Vec<bool> = raw
+                .group_sets
+                .iter()
+                .map(|set| set.iter().any(|&k| wanted[k as usize]))
+                .collect();
+            for (h, &set) in handle.iter_mut().zip(&raw.tri_group_set) {
+                *h = set_is_handle[set as usize];
             }
         }
         (None, Some(faces)) => {
@@ -316,6 +332,10 @@ fn parse_obj(text: &str, file: &str) -> Result<RawMesh, EnvError> {
     raw.group_sets.push(Vec::new());
     let mut current_set = 0u32;
     let mut corners: Vec<u32> = Vec::new();
+    let mut marks = CornerMarks::default();
+    // Indices of group names and group sets: linear searches made many `g` lines quadratic.
+    let mut group_index: HashMap<String, u32> = HashMap::new();
+    let mut set_index: HashMap<Vec<u32>, u32> = HashMap::from([(Vec::new(), 0)]);
     for (i, line) in text.lines().enumerate() {
         let ln = i + 1;
         let mut tok = line.split_whitespace();
@@ -356,7 +376,7 @@ fn parse_obj(text: &str, file: &str) -> Result<RawMesh, EnvError> {
                         ));
                     }
                     let idx = idx as u32;
-                    if corners.contains(&idx) {
+                    if !marks.first_use(idx, raw.face_count, raw.vertices.len()) {
                         return Err(err(
                             ln,
                             format!("distinct face corners, vertex {k} repeats"),
@@ -375,25 +395,18 @@ fn parse_obj(text: &str, file: &str) -> Result<RawMesh, EnvError> {
             Some("g") => {
                 let mut set: Vec<u32> = Vec::new();
                 for name in tok {
-                    let k = match raw.groups.iter().position(|g| g == name) {
-                        Some(k) => k,
-                        None => {
-                            raw.groups.push(name.to_string());
-                            raw.groups.len() - 1
-                        }
-                    } as u32;
-                    if !set.contains(&k) {
-                        set.push(k);
-                    }
+                    let k = *group_index.entry(name.to_string()).or_insert_with(|| {
+                        raw.groups.push(name.to_string());
+                        (raw.groups.len() - 1) as u32
+                    });
+                    set.push(k);
                 }
                 set.sort_unstable();
-                current_set = match raw.group_sets.iter().position(|s| *s == set) {
-                    Some(k) => k as u32,
-                    None => {
-                        raw.group_sets.push(set);
-                        (raw.group_sets.len() - 1) as u32
-                    }
-                };
+                set.dedup();
+                current_set = *set_index.entry(set).or_insert_with_key(|set| {
+                    raw.group_sets.push(set.clone());
+                    (raw.group_sets.len() - 1) as u32
+                });
             }
             _ => {}
         }
@@ -598,6 +611,7 @@ fn parse_ply(bytes: &[u8], file: &str) -> Result<RawMesh, EnvError> {
     };
     let mut values: Vec<f64> = Vec::new();
     let mut corners: Vec<u32> = Vec::new();
+    let mut marks = CornerMarks::default();
     let mut saw_vertex = false;
     for e in &elements {
         let is_vertex = e.name == "vertex";
@@ -629,6 +643,10 @@ fn parse_ply(bytes: &[u8], file: &str) -> Result<RawMesh, EnvError> {
         }
         if is_face && !saw_vertex {
             return Err(err(None, "element `vertex` before element `face`".into()));
+        }
+        if binary && e.props.is_empty() {
+            // Nothing to read, however large the count (looping over it could take minutes).
+            continue;
         }
         for k in 0..e.count {
             // One element: its scalars (and the chosen list's items) into `values`.
@@ -669,8 +687,14 @@ fn parse_ply(bytes: &[u8], file: &str) -> Result<RawMesh, EnvError> {
                         values.push(p.ty.read_le(b));
                     } else if Some(pi) == list && is_face {
                         for c in b.chunks_exact(p.ty.size()) {
-                            push_corner(&mut corners, p.ty.read_le(c), raw.vertices.len())
-                                .map_err(|m| err(None, format!("{m} in face {k}")))?;
+                            push_corner(
+                                &mut corners,
+                                &mut marks,
+                                raw.face_count,
+                                p.ty.read_le(c),
+                                raw.vertices.len(),
+                            )
+                            .map_err(|m| err(None, format!("{m} in face {k}")))?;
                         }
                     }
                     if p.count.is_none() {
@@ -711,8 +735,14 @@ fn parse_ply(bytes: &[u8], file: &str) -> Result<RawMesh, EnvError> {
                             for _ in 0..n as usize {
                                 let v = num(&p.name)?;
                                 if Some(pi) == list && is_face {
-                                    push_corner(&mut corners, v, raw.vertices.len())
-                                        .map_err(|m| err(Some(ln), m))?;
+                                    push_corner(
+                                        &mut corners,
+                                        &mut marks,
+                                        raw.face_count,
+                                        v,
+                                        raw.vertices.len(),
+                                    )
+                                    .map_err(|m| err(Some(ln), m))?;
                                 }
                             }
                             values.push(f64::NAN);
@@ -758,15 +788,169 @@ fn next_line<'a>(bytes: &'a [u8], pos: &mut usize) -> Option<&'a [u8]> {
     Some(line.strip_suffix(b"\r").unwrap_or(line))
 }
 
-/// Adds a PLY face corner after checking that it is an in-range integer not yet in the face.
-fn push_corner(corners: &mut Vec<u32>, v: f64, n_vertices: usize) -> Result<(), String> {
+/// Adds a corner of face `face` after checking that it is an in-range integer not yet in the
+/// face.
+fn push_corner(
+    corners: &mut Vec<u32>,
+    marks: &mut CornerMarks,
+    face: usize,
+    v: f64,
+    n_vertices: usize,
+) -> Result<(), String> {
     if v < 0.0 || v.fract() != 0.0 || v >= n_vertices as f64 {
         return Err(format!("a vertex index in 0..{n_vertices}, found {v}"));
     }
     let v = v as u32;
-    if corners.contains(&v) {
+    if !marks.first_use(v, face, n_vertices) {
         return Err(format!("distinct face corners, vertex {v} repeats"));
     }
     corners.push(v);
     Ok(())
+}
+
+/// Which vertices the face being read already uses, in O(1) per corner (a search of the
+/// corners so far made a face of n corners cost O(n²)): `mark[v]` is one more than the number
+/// of the last face that used vertex `v`, 0 for none.
+#[derive(Default)]
+struct CornerMarks {
+    mark: Vec<usize>,
+}
+
+impl CornerMarks {
+    /// Whether vertex `v < n_vertices` is new to face `face`; marks it used.
+    fn first_use(&mut self, v: u32, face: usize, n_vertices: usize) -> bool {
+        if self.mark.len() < n_vertices {
+            self.mark.resize(n_vertices, 0);
+        }
+        let m = &mut self.mark[v as usize];
+        let fresh = *m != face + 1;
+        *m = face + 1;
+        fresh
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! Regression inputs for the readers' slow paths, found by timing large crafted files on
+    //! the fuzz targets' builds (30 s to over 3 minutes each for files of 1.4 to 4 MB before
+    //! the fixes; milliseconds after).
+
+    use std::fmt::Write as _;
+    use std::time::{Duration, Instant};
+
+    use super::*;
+
+    /// Runs `f`, which must take well under the seconds-to-minutes of a quadratic reader.
+    fn quick<T>(what: &str, f: impl FnOnce() -> T) -> T {
+        let t = Instant::now();
+        let out = f();
+        assert!(
+            t.elapsed() < Duration::from_secs(2),
+            "{what}: {:?}",
+            t.elapsed()
+        );
+        out
+    }
+
+    #[test]
+    fn many_group_statements_take_linear_time() {
+        let mut s = String::new();
+        for i in 0..100_000 {
+            let _ = writeln!(s, "g a{i}");
+        }
+        s.push_str("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\ng a7 a5 a7\nf 3 2 1\n");
+        let raw = quick("100k groups", || parse_obj(&s, "groups.obj")).unwrap();
+        assert_eq!(raw.groups.len(), 100_000);
+        assert_eq!(raw.group_sets[raw.tri_group_set[0] as usize], [99_999]);
+        assert_eq!(raw.group_sets[raw.tri_group_set[1] as usize], [5, 7]);
+    }
+
+    #[test]
+    fn faces_of_many_corners_take_linear_time() {
+        let n = 300_000;
+        let mut obj = "v 0 0 0\n".repeat(n);
+        obj.push('f');
+        for i in 1..=n {
+            let _ = write!(obj, " {i}");
+        }
+        let raw = quick("OBJ face", || parse_obj(&obj, "face.obj")).unwrap();
+        assert_eq!((raw.face_count, raw.triangles.len()), (1, n - 2));
+        // A repeat is still found, and named.
+        obj.push_str(" 17\n");
+        let e = quick("OBJ repeat", || parse_obj(&obj, "face.obj")).unwrap_err();
+        assert!(e.to_string().contains("vertex 17 repeats"), "{e}");
+        // The same face in binary PLY.
+        let mut ply = format!(
+            "ply\nformat binary_little_endian 1.0\nelement vertex {n}\nproperty float x\n\
+             property float y\nproperty float z\nelement face 1\n\
+             property list int int vertex_indices\nend_header\n"
+        )
+        .into_bytes();
+        ply.extend(std::iter::repeat_n(0u8, 12 * n));
+        ply.extend((n as i32).to_le_bytes());
+        for i in 0..n as i32 {
+            ply.extend(i.to_le_bytes());
+        }
+        let raw = quick("PLY face", || parse_ply(&ply, "face.ply")).unwrap();
+        assert_eq!((raw.face_count, raw.triangles.len()), (1, n - 2));
+        // Corners may be reused by the next face: marks are per face.
+        let mesh = parse_mesh(
+            b"ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\n\
+              property float z\nelement face 2\nproperty list uchar int vertex_indices\n\
+              end_header\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 1 3\n",
+            MeshFormat::Ply,
+            "two.ply",
+        )
+        .unwrap();
+        assert_eq!(mesh.triangles(), [[0, 1, 2], [0, 1, 3]]);
+    }
+
+    #[test]
+    fn property_less_binary_ply_elements_are_skipped() {
+        // 1000 elements of a million items each, none with a property: no byte to read, and a
+        // loop over 10⁹ empty items before the fix.
+        let len = 1_000_000;
+        let mut head = String::from("ply\nformat binary_little_endian 1.0\n");
+        for k in 0..1000 {
+            let _ = writeln!(head, "element empty{k} {len}");
+        }
+        head.push_str(
+            "element vertex 3\nproperty uchar x\nproperty uchar y\nproperty uchar z\n\
+             element face 1\nproperty list uchar uchar vertex_indices\nend_header\n",
+        );
+        let mut ply = head.into_bytes();
+        ply.extend([0, 0, 0, 1, 0, 0, 0, 1, 0, 3, 0, 1, 2]);
+        ply.resize(len, 0);
+        let mesh = quick("empty elements", || {
+            parse_mesh(&ply, MeshFormat::Ply, "empty.ply")
+        })
+        .unwrap();
+        assert_eq!(mesh.triangles(), [[0, 1, 2]]);
+        assert_eq!(mesh.vertices()[1], Point3::new(1.0, 0.0, 0.0));
+    }
+
+    #[test]
+    fn many_handle_groups_take_linear_time() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut obj = String::from("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n");
+        for i in 0..40_000 {
+            let _ = writeln!(obj, "g body{i}\nf 1 3 2");
+        }
+        obj.push_str("g handle body3\nf 1 2 4\nf 2 3 4\n");
+        std::fs::write(dir.path().join("m.obj"), obj).unwrap();
+        let names: Vec<String> = (0..40_000)
+            .map(|i| format!("\"{}\"", if i % 2 == 0 { "handle" } else { "body5" }))
+            .collect();
+        let sidecar = format!(
+            "name = \"m\"\nmesh = \"m.obj\"\nunits = \"m\"\nup = \"z\"\n\
+             handle_groups = [{}]\n[[grip]]\npoints = [[0, 0, 0], [1, 0, 0]]\n",
+            names.join(", ")
+        );
+        let path = dir.path().join("m.object.toml");
+        std::fs::write(&path, sidecar).unwrap();
+        let obj = quick("40k handle groups", || load_object(&path)).unwrap();
+        let marked: Vec<usize> = (0..obj.handle.len()).filter(|&t| obj.handle[t]).collect();
+        // Face 5 (group body5) and the two faces of group set {handle, body3}.
+        assert_eq!(marked, [5, 40_000, 40_001]);
+    }
 }

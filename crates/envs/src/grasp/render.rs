@@ -17,10 +17,11 @@
 //!   point) and backs off to `ρ / sin(φ/2)` with `φ` the smaller of the vertical and horizontal
 //!   fields of view, plus a 5 % margin, so that the whole sphere is in the picture. The up
 //!   vector is `+z` (object frames are `+z` up), or `+y` when `d` is within 1° of `±z`.
-//! - **Splats.** Each point is a disc of world radius `point_radius` (default 2 mm, under the
-//!   5 mm voxels of the cloud processing), i.e. `F · point_radius / z` pixels, at least half a
-//!   pixel (the pixel that holds the point is always covered) and at most `max_splat_px`. The
-//!   disc has the point's depth; the z-buffer keeps the nearest (ties: the earlier point).
+//! - **Splats.** Each point is a disc of world radius `point_radius` (default 2.5 mm, half the
+//!   5 mm voxels of the cloud processing, so that neighbouring splats touch), i.e.
+//!   `F · point_radius / z` pixels, at least half a pixel (the pixel that holds the point is
+//!   always covered) and at most `max_splat_px`. The disc has the point's depth; the z-buffer
+//!   keeps the nearest (ties: the earlier point).
 //! - **Shading.** With normals, a headlight Lambert term `a + (1 − a)|n·l|`, `l` the unit
 //!   vector from the point to the eye and `a` the ambient share (default 0.35). `|n·l|` rather
 //!   than `max(0, n·l)` because estimated normals are only oriented towards the scanning
@@ -681,7 +682,7 @@ impl<'a> Scene<'a> {
 
 /// Parameters of the pictures; [`RenderParams::check`] validates them.
 ///
-/// Defaults: splats of 2 mm radius at most 32 px, Lambert shading with ambient share 0.35
+/// Defaults: splats of 2.5 mm radius at most 32 px, Lambert shading with ambient share 0.35
 /// (when the scene has normals), white background, legends on.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RenderParams {
@@ -696,7 +697,7 @@ pub struct RenderParams {
 impl Default for RenderParams {
     fn default() -> Self {
         RenderParams {
-            point_radius: 0.002,
+            point_radius: 0.0025,
             max_splat_px: 32.0,
             shading: true,
             ambient: 0.35,
