@@ -233,6 +233,12 @@ pub struct Closing {
 #[derive(Debug)]
 pub struct ClosingCloud {
     rows: Vec<[f64; 3]>,
+    /// The same coordinates as columns `[x, y, z]` (structure of arrays), for the vectorised
+    /// candidate pass of [`BarrettHand::close`].
+    columns: [Vec<f64>; 3],
+    /// The largest coordinate magnitude (0 for an empty cloud), which scales the rounding
+    /// margin of the candidate pass's prefilter.
+    extent: f64,
     tree: Option<ImmutableKdTree<f64, 3>>,
 }
 
@@ -254,14 +260,20 @@ impl ClosingCloud {
         if points.is_empty() {
             return Ok(ClosingCloud {
                 rows: Vec::new(),
+                columns: Default::default(),
+                extent: 0.0,
                 tree: None,
             });
         }
         let rows: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
         let tree = ImmutableKdTree::new_from_slice(&rows)
             .map_err(|e| EnvError::param("points", rows.len(), format!("k-d tree: {e}")))?;
+        let columns = std::array::from_fn(|d| rows.iter().map(|r| r[d]).collect());
+        let extent = rows.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
         Ok(ClosingCloud {
             rows,
+            columns,
+            extent,
             tree: Some(tree),
         })
     }
@@ -277,6 +289,29 @@ impl ClosingCloud {
                 .distance
                 .sqrt(),
         }
+    }
+
+    /// Whether a cloud point lies within `c` of `p`: `self.nearest_distance(p) <= c`, decided
+    /// by a radius query (cheap where the cloud is farther than `c`, as for most finger
+    /// points), the exact nearest-point query only settling distances within rounding of `c`.
+    fn touches(&self, p: &Point3<f64>, c: f64) -> bool {
+        let Some(tree) = &self.tree else {
+            return false;
+        };
+        let q = [p.x, p.y, p.z];
+        let (inner, outer) = (c * (1.0 - 1e-9), c * (1.0 + 1e-9));
+        let (mut sure, mut unsure) = (false, false);
+        tree.query(&q)
+            .within::<SquaredEuclidean<f64>>(outer * outer)
+            .unsorted()
+            .visit(|r| {
+                if r.distance.sqrt() <= inner {
+                    sure = true;
+                } else {
+                    unsure = true;
+                }
+            });
+        sure || (unsure && self.nearest_distance(p) <= c)
     }
 
     /// The cloud's points as `[x, y, z]` rows, in the order given to [`ClosingCloud::new`].
@@ -295,6 +330,9 @@ struct PlanePoint {
     /// `hypot(a, b)`.
     rho: f64,
 }
+
+/// Points per block of the candidate pass of [`BarrettHand::close`] (a block's hits: a `u64`).
+const BLOCK: usize = 64;
 
 /// Largest error of [`atan2_approx`] (radians), with margin; checked by a unit test.
 const ATAN2_APPROX_ERROR: f64 = 0.005;
@@ -459,17 +497,28 @@ impl BarrettHand {
     /// documentation, and reads the contacts off the final configuration.
     ///
     /// The sweep is analytic. Per finger, the candidates are the cloud points within reach of
-    /// its proximal joint and within the contact distance of its closing plane (one pass over
-    /// the packed cloud: the thin slab, not a ball, is what prunes an object-sized cloud). A
-    /// proximal point moves on a circle about the proximal joint and a distal point, once the
-    /// proximal link stops, on a circle about the distal joint: each candidate's contact angle
-    /// is then closed-form. A distal point under the coupled drive traces
-    /// `70 (cos θ, sin θ) + t (cos(4θ/3 + 42°), sin(4θ/3 + 42°))` (mm, defaults), whose speed
-    /// is at most `L_p + 4t/3`; its contact angle comes from conservative advancement (step
-    /// `θ += (distance − c) / (L_p + 4t/3)`, which cannot step past a contact), started at an
-    /// angular lower bound and stopped within 0.1 µm of contact. The first contact over all
-    /// candidates stops the link. The contacts are then read with one k-d tree nearest-point
-    /// query per finger point.
+    /// its proximal joint and within the contact distance of its closing plane: one pass over
+    /// the cloud's coordinate columns by blocks of 64 points, where each finger's slab is a
+    /// linear form of the world coordinates tested for the whole block at once (with a margin
+    /// for rounding), and only the points that pass are mapped into the palm frame and tested
+    /// exactly (the thin slab, not a ball, is what prunes an object-sized cloud). A proximal
+    /// point moves on a circle about the proximal joint and a distal point, once the proximal
+    /// link stops, on a circle about the distal joint: each candidate's contact angle is then
+    /// closed-form, computed only for the finger points whose circle passes within the
+    /// contact distance of it (and, for the distal link alone, only for candidates within the
+    /// angular sector it sweeps, widened by `asin(c/ρ)`). A distal point under the coupled
+    /// drive traces `70 (cos θ, sin θ) + t (cos(4θ/3 + 42°), sin(4θ/3 + 42°))` (mm, defaults),
+    /// whose speed is at most `L_p + 4t/3`; its contact angle comes from conservative
+    /// advancement (step `θ += (distance − c) / (L_p + 4t/3)`, which cannot step past a
+    /// contact), started at an angular lower bound and stopped within 0.1 µm of contact. A
+    /// cheaper advancement first runs on the distal link tabulated at 129 angles per closing
+    /// and interpolated (its error bounded by the curvature), and drops the candidates that it
+    /// proves to stay clear up to the best contact so far. The first contact over all
+    /// candidates stops the link; every candidate that can decide it is evaluated from the
+    /// same start as without those tests, so the result does not depend on them or on the
+    /// candidates' order. The contacts are then read per finger point with a k-d tree radius
+    /// query (the exact nearest-point distance only where it lies within rounding of the
+    /// contact distance).
     ///
     /// Errors: `spread` outside `[0, spread_max]`.
     pub fn close(
@@ -482,15 +531,16 @@ impl BarrettHand {
         let mut joints = [FingerJoints::default(); 3];
         let mut bufs: [Vec<PlanePoint>; 3] = Default::default();
         self.candidates(cloud, pose, spread, &mut bufs);
+        let table = CoupledTable::new(&self.params);
         for (j, buf) in joints.iter_mut().zip(&bufs) {
-            *j = self.close_finger(buf);
+            *j = self.close_finger(buf, &table);
         }
         let points = self.finger_points(spread, &joints)?;
         let c = self.params.contact_distance + CONTACT_SLACK;
         let mut contacts = [false; FINGER_POINTS];
         let mut finger_touches = [false; 3];
         for (k, p) in points.iter().enumerate() {
-            contacts[k] = cloud.nearest_distance(&(pose * p)) <= c;
+            contacts[k] = cloud.touches(&(pose * p), c);
             finger_touches[k / POINTS_PER_FINGER] |= contacts[k];
         }
         Ok(Closing {
@@ -505,9 +555,13 @@ impl BarrettHand {
     ///
     /// The finger moves in its plane, so only points within `c` of that plane can touch it.
     /// That slab is the selective filter: a ball around the swept region holds most of an
-    /// object-sized cloud, so one linear pass over the packed coordinates beats a range query
-    /// (the k-d tree serves the nearest-point reads of the contacts). The pass maps each point
-    /// into the palm frame once and tests it against the three slabs there.
+    /// object-sized cloud, so one linear pass over the cloud beats a range query (the k-d tree
+    /// serves the contact reads). The pass goes by blocks of [`BLOCK`] points of the cloud's
+    /// coordinate columns: the three slab tests are linear forms of the world coordinates,
+    /// evaluated for the whole block in a loop that the compiler vectorises, with a margin
+    /// that covers their rounding; the few points that pass are then mapped into the palm
+    /// frame and tested exactly as before (slab and reach), so the candidates do not depend on
+    /// that prefilter.
     fn candidates(
         &self,
         cloud: &ClosingCloud,
@@ -534,21 +588,69 @@ impl BarrettHand {
             let (j, u) = self.finger_base(f, spread);
             (j.x, j.y, u.x, u.y)
         });
+        // The slab offset h = (x − j_x) u_y − (y − j_y) u_x as a linear form of the world
+        // coordinates q: h = n · q + n₀. Its rounding differs from the palm-frame evaluation by
+        // a few ulps of the magnitudes involved (|q|, |t|, the joint), far below the margin.
+        let forms: [[f64; 4]; 3] = std::array::from_fn(|f| {
+            let (jx, jy, ux, uy) = fingers[f];
+            [
+                uy * m[0][0] - ux * m[1][0],
+                uy * m[0][1] - ux * m[1][1],
+                uy * m[0][2] - ux * m[1][2],
+                uy * (o.x - jx) - ux * (o.y - jy),
+            ]
+        });
+        let scale = 1.0
+            + cloud.extent
+            + t.norm()
+            + p.spread_axis_offset
+            + p.knuckle_length
+            + p.finger3_offset;
+        let wide = c + 1e-12 * scale;
+        let [xs, ys, zs] = &cloud.columns;
         for b in bufs.iter_mut() {
             b.clear();
+            // Growing the buffers costs more than the pass's arithmetic: start at an object-sized
+            // share of the cloud.
+            b.reserve(xs.len() / 4);
         }
-        for q in &cloud.rows {
-            let x = m[0][0] * q[0] + m[0][1] * q[1] + m[0][2] * q[2] + o.x;
-            let y = m[1][0] * q[0] + m[1][1] * q[1] + m[1][2] * q[2] + o.y;
-            let z = m[2][0] * q[0] + m[2][1] * q[1] + m[2][2] * q[2] + o.z;
-            for (buf, &(jx, jy, ux, uy)) in bufs.iter_mut().zip(&fingers) {
-                let (dx, dy) = (x - jx, y - jy);
-                let h = dx * uy - dy * ux;
-                if h.abs() > c {
-                    continue;
+        let mut tail = [[f64::NAN; BLOCK]; 3];
+        let mut hit = [0u8; BLOCK];
+        for ((bx, by), bz) in xs.chunks(BLOCK).zip(ys.chunks(BLOCK)).zip(zs.chunks(BLOCK)) {
+            // A short last block is padded with NaN, which fails every test.
+            let cols: [&[f64; BLOCK]; 3] = match [bx, by, bz].map(<&[f64; BLOCK]>::try_from) {
+                [Ok(x), Ok(y), Ok(z)] => [x, y, z],
+                _ => {
+                    for (t, b) in tail.iter_mut().zip([bx, by, bz]) {
+                        t[..b.len()].copy_from_slice(b);
+                    }
+                    [&tail[0], &tail[1], &tail[2]]
                 }
-                let d2 = dx * dx + dy * dy + z * z;
-                if d2 <= reach2 {
+            };
+            for ((buf, n), &(jx, jy, ux, uy)) in bufs.iter_mut().zip(&forms).zip(&fingers) {
+                for (((hit, x), y), z) in hit.iter_mut().zip(cols[0]).zip(cols[1]).zip(cols[2]) {
+                    let h = n[0] * x + n[1] * y + n[2] * z + n[3];
+                    *hit = u8::from(h.abs() <= wide);
+                }
+                let mut keep = 0u64;
+                // Bytes 0/1 to bits: byte k times 2^(56 − 7k) lands on bit 56 + k, and no two
+                // partial products share a bit.
+                for (k, w) in hit.chunks_exact(8).enumerate() {
+                    let w = u64::from_le_bytes(w.try_into().expect("8 bytes"));
+                    keep |= (w.wrapping_mul(0x0102_0408_1020_4080) >> 56) << (8 * k);
+                }
+                while keep != 0 {
+                    let i = keep.trailing_zeros() as usize;
+                    keep &= keep - 1;
+                    let (qx, qy, qz) = (bx[i], by[i], bz[i]);
+                    let x = m[0][0] * qx + m[0][1] * qy + m[0][2] * qz + o.x;
+                    let y = m[1][0] * qx + m[1][1] * qy + m[1][2] * qz + o.y;
+                    let z = m[2][0] * qx + m[2][1] * qy + m[2][2] * qz + o.z;
+                    let (dx, dy) = (x - jx, y - jy);
+                    let h = dx * uy - dy * ux;
+                    if h.abs() > c || dx * dx + dy * dy + z * z > reach2 {
+                        continue;
+                    }
                     let (a, b) = (z, -(dx * ux + dy * uy));
                     buf.push(PlanePoint {
                         a,
@@ -562,20 +664,29 @@ impl BarrettHand {
     }
 
     /// Closes one finger from open against its candidates (from [`Self::candidates`]).
-    fn close_finger(&self, buf: &[PlanePoint]) -> FingerJoints {
+    ///
+    /// Every candidate's contact angle is the one of the closed forms (or of the conservative
+    /// advancement) described at [`Self::close`], started from the same per-candidate lower
+    /// bound whatever else is known, so the result does not depend on the order of the
+    /// candidates. The cheap tests in front of those computations only skip candidates that
+    /// provably cannot touch before the best contact found so far.
+    fn close_finger(&self, buf: &[PlanePoint], table: &CoupledTable) -> FingerJoints {
         let p = &self.params;
         let c = p.contact_distance;
+        // A finger point on a circle of radius s comes within c of a candidate only if
+        // (s − ρ)² + h² ≤ c² (its closest approach); `circle_entry` finds no entry otherwise
+        // (κ > 1). The relative margin keeps every point that `circle_entry` could accept in
+        // spite of rounding (its errors are ~1e-16 of s² + ρ², the margin 1e-9 of c²).
+        let c2 = c * c * (1.0 + 1e-9);
         // Phase 1: the coupled drive, θ from 0 to proximal_max with φ = θ/3. The proximal
         // points first (closed form), so that their first contact bounds the distal search.
         let theta_max = p.proximal_max;
         // A candidate whose lower bound on its contact angle lies past the best contact found so
-        // far is skipped (visiting candidates in order of that bound, even by a counting sort,
-        // measured slower than the work it saved on object-sized clouds). A point within
-        // c of a candidate lies within μ = asin(c/ρ) ≤ (π/2)(c/ρ) of its polar angle α, and a
-        // proximal point at angle θ has polar angle θ: no proximal contact before α − μ. A
-        // distal point's polar angle is at most θ + off_max: no distal contact before
-        // α − μ − off_max. α is taken in [0, 2π) (near 2π the bound reaches back to 0) and
-        // comes from the approximation, widened by its error bound.
+        // far is skipped. A point within c of a candidate lies within μ = asin(c/ρ) ≤ (π/2)(c/ρ)
+        // of its polar angle α, and a proximal point at angle θ has polar angle θ: no proximal
+        // contact before α − μ. A distal point's polar angle is at most θ + off_max: no distal
+        // contact before α − μ − off_max. α is taken in [0, 2π) (near 2π the bound reaches back
+        // to 0) and comes from the approximation, widened by its error bound.
         let bound = |q: &PlanePoint, off: f64| {
             let mu = if q.rho > c { FRAC_PI_2 * c / q.rho } else { PI } + ATAN2_APPROX_ERROR;
             let alpha = atan2_approx(q.b, q.a);
@@ -592,12 +703,19 @@ impl BarrettHand {
             if q.rho * q.rho + q.h2 > reach_p2 {
                 continue;
             }
+            let hits = (0..PROXIMAL_POINTS).fold(0u32, |m, k| {
+                let d = self.point_arc(k) - q.rho;
+                m | u32::from(d * d + q.h2 <= c2) << k
+            });
+            if hits == 0 {
+                continue;
+            }
             let lo = bound(q, 0.0);
             if lo > theta_prox.min(theta_max) {
                 continue;
             }
             let alpha = q.b.atan2(q.a);
-            for k in 0..PROXIMAL_POINTS {
+            for k in (0..PROXIMAL_POINTS).filter(|k| hits >> k & 1 == 1) {
                 let hi = theta_prox.min(theta_max);
                 if let Some(th) = circle_entry(self.point_arc(k), q.rho, alpha, q.h2, c, lo, hi) {
                     theta_prox = theta_prox.min(th);
@@ -622,6 +740,8 @@ impl BarrettHand {
             - c)
             .max(0.0)
             .powi(2);
+        // The tabulated advancement ([`CoupledTable::advance`]) drops, without a sine, the
+        // candidates that provably miss the distal points before the best contact so far.
         let mut theta_dist = f64::INFINITY;
         for q in buf.iter() {
             if q.rho * q.rho + q.h2 < ring_lo2 {
@@ -632,7 +752,13 @@ impl BarrettHand {
             if lo > hi {
                 continue;
             }
-            if let Some(th) = self.coupled_entry(q, lo, hi) {
+            let Some(drive) = self.coupled_drive(q) else {
+                continue;
+            };
+            if table.advance(q, &drive, c, lo, hi).is_none() {
+                continue;
+            }
+            if let Some(th) = self.coupled_entry(q, &drive, lo, hi) {
                 theta_dist = theta_dist.min(th);
             }
         }
@@ -653,6 +779,14 @@ impl BarrettHand {
         let psi_max = theta + p.distal_bend + p.distal_max;
         let mut psi = psi_max;
         let reach_d2 = (p.distal_length + c).powi(2);
+        // The distal link sweeps the angles [ψ₀, ψ_max] about the distal joint, of half-width
+        // `half` about `mid`. A candidate at distance ρ > c from the joint is within c of a
+        // point at angle ψ only if ψ is within μ = asin(c/ρ) of its polar angle α, so it can be
+        // touched only if ∠(q, e_mid) ≤ half + μ (≤ π: half ≤ π/2), i.e.
+        // q · e_mid ≥ ρ cos(half + μ) = cos(half) √(ρ² − c²) − sin(half) c.
+        let half = 0.5 * (psi_max - psi0);
+        let (sm, cm) = (psi0 + half).sin_cos();
+        let (sh, ch) = half.sin_cos();
         for q in buf.iter() {
             let (a, b) = (q.a - ka, q.b - kb);
             let rho2 = a * a + b * b;
@@ -660,8 +794,17 @@ impl BarrettHand {
                 continue;
             }
             let rho = rho2.sqrt();
+            let hits = (PROXIMAL_POINTS..POINTS_PER_FINGER).fold(0u32, |m, k| {
+                let d = self.point_arc(k) - p.proximal_length - rho;
+                m | u32::from(d * d + q.h2 <= c2) << k
+            });
+            if hits == 0
+                || (rho > c && a * cm + b * sm < ch * (rho2 - c * c).sqrt() - sh * c - 1e-12)
+            {
+                continue;
+            }
             let alpha = b.atan2(a);
-            for k in PROXIMAL_POINTS..POINTS_PER_FINGER {
+            for k in (PROXIMAL_POINTS..POINTS_PER_FINGER).filter(|k| hits >> k & 1 == 1) {
                 let t = self.point_arc(k) - p.proximal_length;
                 if let Some(ps) = circle_entry(t, rho, alpha, q.h2, c, psi0, psi) {
                     psi = psi.min(ps);
@@ -679,35 +822,44 @@ impl BarrettHand {
         }
     }
 
-    /// First coupled-drive angle in `[lo, hi]` at which a distal point comes within the contact
-    /// distance of `q`, by conservative advancement over the 5 distal points together (the
-    /// smallest gap over the speed bound of the fastest point), or `None`.
-    fn coupled_entry(&self, q: &PlanePoint, lo: f64, hi: f64) -> Option<f64> {
+    /// The distal points that can touch `q` under the coupled drive (those whose ring of
+    /// radii about the proximal joint comes within the contact distance of it) and the speed
+    /// bound of the fastest, or `None` when no ring does.
+    fn coupled_drive(&self, q: &PlanePoint) -> Option<CoupledDrive> {
         let p = &self.params;
         let c = p.contact_distance;
         let dist = (q.rho * q.rho + q.h2).sqrt();
-        // Points whose ring of radii misses the candidate by more than c never touch it.
         let mut ts = [0.0; POINTS_PER_FINGER - PROXIMAL_POINTS];
         let mut n = 0;
         let mut t_max: f64 = 0.0;
         for &[t, r_lo, r_hi] in &self.rings {
-            if dist >= r_lo - c && dist <= r_hi + c {
-                ts[n] = t;
-                n += 1;
-                t_max = t_max.max(t);
-            }
-        }
-        if n == 0 {
-            return None;
+            let ring = dist >= r_lo - c && dist <= r_hi + c;
+            ts[n] = t;
+            n += usize::from(ring);
+            // The rings' t increase, so the last matching one is the largest.
+            t_max = if ring { t } else { t_max };
         }
         // |dP/dθ| ≤ L_p + t · d(4θ/3)/dθ.
-        let speed = p.proximal_length + t_max * 4.0 / 3.0;
+        (n > 0).then(|| CoupledDrive {
+            ts,
+            n,
+            speed: p.proximal_length + t_max * 4.0 / 3.0,
+        })
+    }
+
+    /// First coupled-drive angle in `[lo, hi]` at which a distal point of `drive` comes within
+    /// the contact distance of `q`, by conservative advancement over those points together
+    /// (the smallest gap over the speed bound of the fastest point), or `None`.
+    fn coupled_entry(&self, q: &PlanePoint, drive: &CoupledDrive, lo: f64, hi: f64) -> Option<f64> {
+        let p = &self.params;
+        let c = p.contact_distance;
+        let (ts, speed) = (&drive.ts[..drive.n], drive.speed);
         let mut theta = lo;
         loop {
             let (st, ct) = theta.sin_cos();
             let (sp, cp) = (theta * (4.0 / 3.0) + p.distal_bend).sin_cos();
             let (ka, kb) = (p.proximal_length * ct - q.a, p.proximal_length * st - q.b);
-            let d2 = ts[..n]
+            let d2 = ts
                 .iter()
                 .map(|&t| (ka + t * cp).powi(2) + (kb + t * sp).powi(2))
                 .fold(f64::INFINITY, f64::min);
@@ -720,6 +872,114 @@ impl BarrettHand {
                 return None;
             }
         }
+    }
+}
+
+/// The distal points that can touch a candidate under the coupled drive: their distances `t`
+/// past the distal joint (the first `n` of `ts`) and the speed bound of the fastest.
+struct CoupledDrive {
+    ts: [f64; POINTS_PER_FINGER - PROXIMAL_POINTS],
+    n: usize,
+    speed: f64,
+}
+
+/// Intervals of the coupled-drive table over `[0, proximal_max]`.
+const TABLE_STEPS: usize = 128;
+/// Steps of the tabulated advancement before [`BarrettHand::coupled_entry`] gives up on proving
+/// a miss and runs the exact one.
+const TABLE_ADVANCES: usize = 4;
+/// Margin (metres) on the tabulated distances for the rounding of the table's recurrence
+/// (its errors are ~1e-15 m) and of the distances.
+const TABLE_MARGIN: f64 = 1e-9;
+/// Margin (radians) on the angles of the tabulated advancement, for their rounding.
+const TABLE_ANGLE_MARGIN: f64 = 1e-9;
+
+/// The distal link under the coupled drive, tabulated at `θᵢ = i · step`: the distal joint
+/// `L_p (cos θᵢ, sin θᵢ)` and the link direction `(cos ψᵢ, sin ψᵢ)`, `ψᵢ = 4θᵢ/3 + bend`, so
+/// that a distal point at `t` is `joint + t · direction` (plane coordinates, as
+/// [`BarrettHand::plane_point`]).
+struct CoupledTable {
+    proximal_length: f64,
+    step: f64,
+    /// `1 / step`.
+    per_step: f64,
+    rows: [[f64; 4]; TABLE_STEPS + 1],
+}
+
+impl CoupledTable {
+    /// Tabulates the hand's distal link, by rotation recurrences (exact to ~1e-15 m).
+    fn new(p: &HandParams) -> CoupledTable {
+        let step = p.proximal_max / TABLE_STEPS as f64;
+        let (s1, c1) = step.sin_cos();
+        let (s2, c2) = (step * (4.0 / 3.0)).sin_cos();
+        let (mut st, mut ct) = (0.0, 1.0);
+        let (mut sp, mut cp) = p.distal_bend.sin_cos();
+        let mut rows = [[0.0; 4]; TABLE_STEPS + 1];
+        for row in rows.iter_mut() {
+            *row = [p.proximal_length * ct, p.proximal_length * st, cp, sp];
+            (ct, st) = (ct * c1 - st * s1, st * c1 + ct * s1);
+            (cp, sp) = (cp * c2 - sp * s2, sp * c2 + cp * s2);
+        }
+        CoupledTable {
+            proximal_length: p.proximal_length,
+            step,
+            per_step: 1.0 / step,
+            rows,
+        }
+    }
+
+    /// A lower bound on the angle that the exact advancement of
+    /// [`BarrettHand::coupled_entry`] from `lo` returns, or `None` where it provably returns
+    /// none up to `hi` (the distal points of `drive` stay farther than the tolerance
+    /// [`ADVANCE_TOLERANCE`] from contact with `q` over `[lo, hi]`).
+    ///
+    /// Conservative advancement on the table: at `θ`, with `θᵢ` the nearest tabulated angle,
+    /// the gap is at least `gᵢ − speed |θ − θᵢ|` (`gᵢ` the tabulated gap), so no point comes
+    /// within the tolerance before `θ + (gap − tol) / speed`. The exact advancement returns an
+    /// angle at which the gap is within the tolerance, so never before that.
+    fn advance(
+        &self,
+        q: &PlanePoint,
+        drive: &CoupledDrive,
+        c: f64,
+        lo: f64,
+        hi: f64,
+    ) -> Option<f64> {
+        let (ts, speed) = (&drive.ts[..drive.n], drive.speed);
+        let per_speed = 1.0 / speed;
+        // A distal point P(θ) = L_p e(θ) + t e(4θ/3 + bend) has |P''| ≤ L_p + 16t/9, so its
+        // linear interpolation between tabulated angles is off by at most |P''| step² / 8.
+        let t_max = ts.last().copied().unwrap_or(0.0);
+        let slack = (self.proximal_length + t_max * 16.0 / 9.0) * self.step * self.step / 8.0
+            + TABLE_MARGIN
+            + c;
+        let mut theta = lo;
+        for _ in 0..TABLE_ADVANCES {
+            // The interval of θ (θ ≥ 0; past the table, its last one at its end, the rest of the
+            // way bounded by the speed).
+            let x = theta * self.per_step;
+            let i = (x as usize).min(TABLE_STEPS - 1);
+            let f = (x - i as f64).min(1.0);
+            let past = (theta - (i as f64 + f) * self.step).abs();
+            let ([j0, j1, e0, e1], [k0, k1, d0, d1]) = (self.rows[i], self.rows[i + 1]);
+            let g = 1.0 - f;
+            let (ka, kb) = (g * j0 + f * k0 - q.a, g * j1 + f * k1 - q.b);
+            let (ea, eb) = (g * e0 + f * d0, g * e1 + f * d1);
+            let d2 = ts
+                .iter()
+                .map(|&t| (ka + t * ea).powi(2) + (kb + t * eb).powi(2))
+                .fold(f64::INFINITY, f64::min);
+            let gap = (d2 + q.h2).sqrt() - slack - speed * past;
+            if gap <= ADVANCE_TOLERANCE {
+                break;
+            }
+            // The rounding of `per_speed` and of the sum is far below the angle margin.
+            theta += (gap - ADVANCE_TOLERANCE) * per_speed;
+            if theta > hi + TABLE_ANGLE_MARGIN {
+                return None;
+            }
+        }
+        Some(theta - TABLE_ANGLE_MARGIN)
     }
 }
 
@@ -776,8 +1036,94 @@ pub fn hand_pose(
 }
 
 #[cfg(test)]
+mod reference;
+
+#[cfg(test)]
 mod tests {
     use super::*;
+
+    use proptest::prelude::*;
+
+    /// The optimised closing and the reference must agree exactly, joints and contacts.
+    fn assert_same(hand: &BarrettHand, cloud: &ClosingCloud, pose: &Isometry3<f64>, spread: f64) {
+        let fast = hand.close(cloud, pose, spread).unwrap();
+        let slow = hand.close_reference(cloud, pose, spread).unwrap();
+        assert_eq!(fast, slow, "spread {spread}, pose {pose}");
+    }
+
+    #[test]
+    fn closing_a_dense_cylinder_equals_the_reference() {
+        // The bench's scene (a mug-sized cylinder, the palm 40 mm off its side), denser than
+        // the proptest's clouds: most candidates are pruned here.
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(11);
+        let pts: Vec<Point3<f64>> = (0..2000)
+            .map(|_| {
+                let a = rng.random_range(0.0..TAU);
+                let r = 0.030 + rng.random_range(-0.001..0.001);
+                Point3::new(r * a.cos(), r * a.sin(), rng.random_range(-0.06..0.06))
+            })
+            .collect();
+        let cloud = ClosingCloud::new(&pts).unwrap();
+        let hand = HandParams::default().check().unwrap();
+        let mut touched = 0;
+        for o in 0..8 {
+            let pose = hand_pose(
+                &Point3::new(0.07, 0.0, 0.0),
+                &Vector3::new(-1.0, 0.0, 0.0),
+                o as f64 * PI / 8.0,
+            )
+            .unwrap();
+            for spread in [0.0, 0.7, PI / 2.0] {
+                assert_same(&hand, &cloud, &pose, spread);
+                touched +=
+                    usize::from(hand.close(&cloud, &pose, spread).unwrap().finger_touches[2]);
+            }
+        }
+        assert!(touched > 0, "the scene must exercise contacts");
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        #[test]
+        fn optimised_closing_equals_the_reference(
+            spread in 0.0..PI,
+            euler in proptest::array::uniform3(-3.0..3.0f64),
+            shift in proptest::array::uniform3(-0.5..0.5f64),
+            contact in 0.003..0.010f64,
+            bend in 0.0..1.2f64,
+            near in proptest::collection::vec(
+                (0usize..3, -0.5..2.8f64, 0.0..0.13f64, -0.012..0.012f64), 0..60),
+            far in proptest::collection::vec(proptest::array::uniform3(-0.15..0.15f64), 0..150),
+        ) {
+            let hand = HandParams {
+                contact_distance: contact,
+                distal_bend: bend,
+                ..HandParams::default()
+            }
+            .check()
+            .unwrap();
+            let pose = Isometry3::from_parts(
+                Translation3::new(shift[0], shift[1], shift[2]),
+                UnitQuaternion::from_euler_angles(euler[0], euler[1], euler[2]),
+            );
+            // Points near the fingers' closing planes (contacts, grazes, points just outside a
+            // slab) and points anywhere around the hand, over several blocks of the pass.
+            let mut cloud: Vec<Point3<f64>> = near
+                .iter()
+                .map(|&(f, psi, r, off)| {
+                    let (b, u) = hand.finger_base(f, spread);
+                    let w = u.cross(&Vector3::z());
+                    pose * (b + r * (psi.cos() * Vector3::z() - psi.sin() * u) + off * w)
+                })
+                .collect();
+            cloud.extend(far.iter().map(|q| pose * Point3::new(q[0], q[1], q[2] + 0.06)));
+            let cloud = ClosingCloud::new(&cloud).unwrap();
+            let fast = hand.close(&cloud, &pose, spread).unwrap();
+            let slow = hand.close_reference(&cloud, &pose, spread).unwrap();
+            prop_assert_eq!(fast, slow);
+        }
+    }
 
     #[test]
     fn atan2_approx_is_within_its_error_bound() {
