@@ -383,6 +383,13 @@ fn invalid_views_and_params_are_errors() {
             .with_overlays([bad])
             .is_err()
     );
+    let wide = Polyline::new(vec![o, e], Rgb::BLACK, 65.0);
+    assert!(
+        Scene::new(&[], &colours)
+            .unwrap()
+            .with_overlays([wide])
+            .is_err()
+    );
     assert!(
         Scene::new(&[], &colours)
             .unwrap()
@@ -466,5 +473,32 @@ fn files_are_written_atomically_with_typed_errors() {
     match params.write_svg(&scene, &view, missing.with_extension("svg")) {
         Err(EnvError::Io { file, .. }) => assert!(file.ends_with("cloud.svg")),
         other => panic!("expected an Io error, got {other:?}"),
+    }
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+
+    /// From any direction, a framed cloud projects inside the picture, and the pixel under
+    /// every point is painted (by it or by a nearer point), never left as background.
+    #[test]
+    fn every_framed_point_paints_its_pixel(
+        coords in proptest::collection::vec(
+            (-0.2f64..0.2, -0.2f64..0.2, -0.2f64..0.2), 1..40),
+        d in (-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0),
+        fov_deg in 20.0f64..90.0,
+    ) {
+        let d = Vector3::new(d.0, d.1, d.2);
+        proptest::prop_assume!(d.norm() > 0.1);
+        let pts: Vec<Point3<f64>> = coords.iter().map(|&(x, y, z)| Point3::new(x, y, z)).collect();
+        let view = RenderView::framing(&pts, d, fov_deg.to_radians(), 48, 36).unwrap();
+        let colours = PointColours::flags(&vec![true; pts.len()], "a", "b");
+        let scene = Scene::new(&pts, &colours).unwrap();
+        let img = flat().raster(&scene, &view);
+        for p in &pts {
+            let [x, y, _] = view.project(p).unwrap();
+            proptest::prop_assert!((0.0..48.0).contains(&x) && (0.0..36.0).contains(&y));
+            proptest::prop_assert_eq!(img.pixel(x as u32, y as u32), PALETTE[1]);
+        }
     }
 }

@@ -272,7 +272,7 @@ pub struct Polyline {
     pub points: Vec<Point3<f64>>,
     /// Stroke colour.
     pub colour: Rgb,
-    /// Stroke width in pixels (finite, positive).
+    /// Stroke width in pixels, in `(0, 64]`.
     pub width: f64,
     /// Hidden behind nearer splats (`true`, the default) or drawn over everything.
     pub depth_test: bool,
@@ -375,6 +375,9 @@ pub struct RenderView {
     forward: Vector3<f64>,
     focal: f64,
 }
+
+/// Widest polyline accepted, pixels (a stroke is stamped as discs at every pixel step).
+const MAX_LINE_PX: f64 = 64.0;
 
 /// Largest picture edge accepted, pixels.
 const MAX_EDGE: u32 = 16_384;
@@ -648,17 +651,17 @@ impl<'a> Scene<'a> {
     }
 
     /// Adds polylines, drawn in order after the points. Errors: a non-finite vertex or a
-    /// width that is not finite and positive.
+    /// width outside `(0, 64]` pixels.
     pub fn with_overlays(
         mut self,
         overlays: impl IntoIterator<Item = Polyline>,
     ) -> Result<Scene<'a>, EnvError> {
         for (k, o) in overlays.into_iter().enumerate() {
-            if !(o.width.is_finite() && o.width > 0.0) {
+            if !(o.width > 0.0 && o.width <= MAX_LINE_PX) {
                 return Err(EnvError::param(
                     "width",
                     format!("{} (overlay {k})", o.width),
-                    "finite and positive",
+                    format!("pixels in (0, {MAX_LINE_PX}]"),
                 ));
             }
             if !o.points.iter().all(|p| p.iter().all(|c| c.is_finite())) {
