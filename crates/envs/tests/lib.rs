@@ -3,6 +3,7 @@
 mod garnet;
 mod grasp_camera;
 mod grasp_hand;
+mod grasp_mdp;
 mod grasp_objects;
 mod grasp_render;
 mod grasp_shapes;

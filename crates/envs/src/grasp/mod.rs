@@ -37,3 +37,12 @@ pub use render::{
     NEAR, PALETTE, PointColours, Polyline, Raster, RenderParams, RenderView, Rgb, Scene,
     ValidRenderParams, hand_polylines, viridis,
 };
+// approach re-exports
+mod approach;
+pub use approach::{DEFAULT_CLEARANCE, approach_pose};
+// mdp re-exports
+mod mdp;
+pub use mdp::{
+    GraspEnv, GraspMdp, GraspParams, GraspState, GraspView, R1_DIM, R2_DIM, ValidGraspParams,
+    r1_features, r2_features,
+};
