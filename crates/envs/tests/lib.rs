@@ -7,5 +7,6 @@ mod grasp_mdp;
 mod grasp_objects;
 mod grasp_render;
 mod grasp_shapes;
+mod grasp_success;
 mod gridworld;
 mod smoothness;

@@ -46,3 +46,9 @@ pub use mdp::{
     GraspEnv, GraspMdp, GraspParams, GraspState, GraspView, R1_DIM, R2_DIM, ValidGraspParams,
     r1_features, r2_features,
 };
+// success re-exports
+mod success;
+pub use success::{GraspOutcome, SuccessParams, TrueMesh, ValidSuccessParams};
+// expert re-exports
+mod expert;
+pub use expert::{ExpertLabels, expert_labels};
