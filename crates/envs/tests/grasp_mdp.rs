@@ -207,7 +207,14 @@ fn parameters_are_checked() {
     assert!(GraspParams::new().views(0).check().is_err());
     assert!(GraspParams::new().orientations(0).check().is_err());
     assert!(GraspParams::new().orientation_k(0).check().is_err());
-    assert!(GraspParams::new().clearance(0.0).check().is_err());
+    assert!(GraspParams::new().clearance(-1e-3).check().is_err());
+    assert!(GraspParams::new().clearance(f64::NAN).check().is_err());
+    // A zero gap stops the hand exactly at the contact distance.
+    let touching = GraspParams::new().clearance(0.0).check().unwrap();
+    assert_eq!(
+        touching.approach_clearance(),
+        HandParams::default().contact_distance
+    );
     assert!(GraspParams::new().clearance(f64::INFINITY).check().is_err());
     assert!(GraspParams::new().spread(4.0).check().is_err());
     assert!(GraspParams::new().elevation(2.0).check().is_err());
@@ -395,12 +402,15 @@ fn features_match_the_closing_at_the_stored_pose() {
             &view.normals()[p],
             mdp.orientations()[o],
             params.spread(),
-            params.clearance(),
+            params.approach_clearance(),
         )
         .unwrap()
         .unwrap();
         assert_eq!(pose, &again);
-        assert!((hand_clearance(hand, pose, 0.0, view.points()) - params.clearance()).abs() < 1e-9);
+        assert!(
+            (hand_clearance(hand, pose, 0.0, view.points()) - params.approach_clearance()).abs()
+                < 1e-9
+        );
         let closing = hand.close(&cloud, pose, params.spread()).unwrap();
         assert_eq!(mdp.closing(p, o), Some(&closing));
         assert_eq!(mdp.contacts(p, o), closing.contacts);

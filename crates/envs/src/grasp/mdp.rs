@@ -42,6 +42,18 @@
 //! of an empty closing (no contact) and closing there pays nothing, whatever reward is given for
 //! it ([`GraspMdp::to_finite_mdp`], [`GraspEnv`]).
 //!
+//! # The approach's stop
+//!
+//! DESIGN.md §5 stops the approach "when the palm or a finger point is within 5 mm of the
+//! cloud". The closing counts a finger point as touching when a cloud point is within the
+//! contact distance (6 mm, the fingers' modelled half-thickness), so a stop at 5 mm from the
+//! points themselves would leave the hand touching before it closes — on a mug approached
+//! over its handle, with the open fingertips touching the body behind it, and every such grasp
+//! failing. We read the 5 mm as the gap between the cloud and the hand's modelled surface: the
+//! approach stops when a finger point or the palm disc comes within
+//! [`ValidGraspParams::approach_clearance`] = clearance + contact distance (11 mm) of the
+//! cloud.
+//!
 //! # Features
 //!
 //! **R1** (per point): the descriptor `x = (λ₁, λ₂, λ₃)/r²`, the sorted eigenvalues of the
@@ -223,7 +235,12 @@ impl GraspParams {
         self
     }
 
-    /// Distance from the cloud at which the approach stops, metres.
+    /// Gap between the hand and the cloud at which the approach stops, metres (DESIGN.md §5:
+    /// 5 mm). The hand's volume is modelled, as in the closing and the success test, by the
+    /// balls of the contact distance around its finger points and the slab of the contact
+    /// distance about the palm disc, so the approach stops when a finger point or the palm disc
+    /// comes within `clearance + contact_distance` of the cloud (see
+    /// [`ValidGraspParams::approach_clearance`]).
     pub fn clearance(mut self, metres: f64) -> GraspParams {
         self.clearance = metres;
         self
@@ -237,11 +254,18 @@ impl GraspParams {
 
     /// Checks the parts (camera, cloud, hand) and: at least one view, an elevation in
     /// `[−π/2, π/2]`, a finite positive distance, at least one orientation, `orientation_k ≥ 1`,
-    /// a finite positive clearance, a spread within the hand's range.
+    /// a finite non-negative clearance, a spread within the hand's range.
     pub fn check(self) -> Result<ValidGraspParams, EnvError> {
         let camera = self.camera.check()?;
         let cloud = self.cloud.check()?;
         let hand = self.hand.check()?;
+        if !(self.clearance.is_finite() && self.clearance >= 0.0) {
+            return Err(EnvError::param(
+                "clearance",
+                self.clearance,
+                "must be finite and non-negative",
+            ));
+        }
         if self.views == 0 {
             return Err(EnvError::param("views", 0, "at least one view"));
         }
@@ -270,7 +294,11 @@ impl GraspParams {
             ));
         }
         // The approach model checks the clearance and the spread.
-        let approach = ApproachModel::new(&hand, self.spread, self.clearance)?;
+        let approach = ApproachModel::new(
+            &hand,
+            self.spread,
+            self.clearance + hand.params().contact_distance,
+        )?;
         Ok(ValidGraspParams {
             camera,
             views: self.views,
@@ -356,9 +384,18 @@ impl ValidGraspParams {
         self.orientation_k
     }
 
-    /// Approach clearance, metres.
+    /// Approach clearance: the gap between the hand's modelled surface and the cloud at the
+    /// stop, metres.
     pub fn clearance(&self) -> f64 {
         self.clearance
+    }
+
+    /// The distance between the finger points or the palm disc and the nearest cloud point at
+    /// the approach's stop: the clearance plus the hand's contact distance (the hand's modelled
+    /// thickness). Stopping any closer would leave the hand touching the cloud, by the closing's
+    /// own contact rule, before it starts to close.
+    pub fn approach_clearance(&self) -> f64 {
+        self.clearance + self.hand.params().contact_distance
     }
 
     /// Spread, radians.
