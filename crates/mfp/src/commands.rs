@@ -32,6 +32,9 @@ pub enum CliError {
         #[source]
         source: std::io::Error,
     },
+    /// An error from the environments (objects, the grasp MDP, pictures).
+    #[error(transparent)]
+    Env(envs::EnvError),
     /// A command-line value outside its domain.
     #[error("invalid argument {name}: {reason}")]
     Invalid {

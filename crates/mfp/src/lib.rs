@@ -7,6 +7,7 @@
 //! ```
 
 pub mod commands;
+pub mod grasp;
 pub mod instances;
 
 /// The README's code blocks run as doctests, so its library example cannot rot.

@@ -59,6 +59,20 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Pictures of one object's clouds: ground-truth handle labels and the expert's grasps.
+    GraspScene {
+        /// A mesh path with its sidecar `<stem>.object.toml` beside it (or the sidecar
+        /// itself), or `procedural:<kind>:<seed>`.
+        object: String,
+        /// Output folder (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        opts: mfp::grasp::SceneOptions,
+        /// Print one JSON object as the last line of stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Restore a noisy synthetic image with every minimiser and compare them (a first run).
     Demo {
         /// Output folder for the images (PGM) and `metrics.json`.
@@ -94,6 +108,12 @@ fn run(cli: Cli) -> Result<(serde_json::Value, bool), CliError> {
             quick,
             json,
         } => Ok((commands::generate(suite, &out, quick)?, json)),
+        Command::GraspScene {
+            object,
+            out,
+            opts,
+            json,
+        } => Ok((mfp::grasp::grasp_scene(&object, &out, &opts)?, json)),
         Command::Demo {
             out,
             side,

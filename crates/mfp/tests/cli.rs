@@ -237,3 +237,134 @@ fn demo_writes_its_outputs() {
         assert!(out.join(f).exists(), "{f}");
     }
 }
+
+/// Checks the files of one `grasp-scene` view: PNG signature, an SVG document.
+fn check_scene_files(dir: &Path, report: &Value) {
+    for f in report["files"].as_array().unwrap() {
+        let name = f.as_str().unwrap();
+        let bytes = std::fs::read(dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        if name.ends_with(".png") {
+            assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{name}");
+        } else {
+            let text = String::from_utf8(bytes).unwrap();
+            assert!(
+                text.contains("<svg") && text.trim_end().ends_with("</svg>"),
+                "{name}"
+            );
+        }
+    }
+}
+
+#[test]
+fn grasp_scene_of_a_procedural_mug() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("scene");
+    let v = last_json(&mfp(&[
+        "grasp-scene",
+        "procedural:mug:3",
+        "--out",
+        out.to_str().unwrap(),
+        "--views",
+        "2",
+        "--orientations",
+        "4",
+        "--width",
+        "160",
+        "--json",
+    ]));
+    assert_eq!(v["object"], "procedural_mug_3");
+    let views = v["views"].as_array().unwrap();
+    assert_eq!(views.len(), 2);
+    for r in views {
+        check_scene_files(&out, r);
+        assert!(r["points"].as_u64().unwrap() > 100);
+        // The expert's demonstrations are grasps it labelled as successful, at distinct points.
+        let demos = r["demonstrations"].as_array().unwrap();
+        assert!(demos.len() as u64 <= r["grasp_points"].as_u64().unwrap().min(6));
+    }
+    // Views at 0° and 180° around the mug: the handle faces one of them.
+    assert!(views.iter().any(|r| r["handle_visible"] == true));
+    let saved: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).unwrap()).unwrap();
+    assert_eq!(saved, v);
+}
+
+/// An object the project has never seen: a mesh written here, in another format's layout (a
+/// box body with a bar handle as separate OBJ groups), with its sidecar beside it.
+#[test]
+fn grasp_scene_of_an_unseen_mesh_file() {
+    let dir = tempfile::tempdir().unwrap();
+    // Two closed boxes (8 vertices, 12 triangles each): a 60 mm body and a bar 40 mm out.
+    let mut obj = String::from("# an unseen object\n");
+    let boxes = [
+        ([-0.03, -0.03, 0.0], [0.03, 0.03, 0.1]),
+        ([0.03, -0.006, 0.02], [0.07, 0.006, 0.08]),
+    ];
+    for (k, (lo, hi)) in boxes.iter().enumerate() {
+        for i in 0..8 {
+            let c = |b: usize, d: usize| if i >> b & 1 == 1 { hi[d] } else { lo[d] };
+            obj.push_str(&format!("v {} {} {}\n", c(0, 0), c(1, 1), c(2, 2)));
+        }
+        obj.push_str(if k == 0 { "g body\n" } else { "g handle\n" });
+        let o = 8 * k + 1;
+        for f in [
+            [0, 2, 3, 1],
+            [4, 5, 7, 6],
+            [0, 1, 5, 4],
+            [2, 6, 7, 3],
+            [0, 4, 6, 2],
+            [1, 3, 7, 5],
+        ] {
+            obj.push_str(&format!(
+                "f {} {} {} {}\n",
+                f[0] + o,
+                f[1] + o,
+                f[2] + o,
+                f[3] + o
+            ));
+        }
+    }
+    let mesh = write(dir.path(), "crate_box.obj", &obj);
+    write(
+        dir.path(),
+        "crate_box.object.toml",
+        "name = \"crate_box\"\nmesh = \"crate_box.obj\"\nunits = \"m\"\nup = \"z\"\n\
+         handle_groups = [\"handle\"]\n\n[[grip]]\npoints = [[0.07, 0.0, 0.02], [0.07, 0.0, 0.08]]\n",
+    );
+    let out = dir.path().join("scene");
+    let v = last_json(&mfp(&[
+        "grasp-scene",
+        &mesh,
+        "--out",
+        out.to_str().unwrap(),
+        "--views",
+        "1",
+        "--orientations",
+        "4",
+        "--width",
+        "160",
+        "--json",
+    ]));
+    assert_eq!(v["object"], "crate_box");
+    assert_eq!(v["triangles"], 24);
+    check_scene_files(&out, &v["views"][0]);
+}
+
+#[test]
+fn grasp_scene_rejects_bad_objects_in_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("scene");
+    for (spec, needle) in [
+        ("procedural:spoon:1", "mug"),
+        ("procedural:mug:x", "seed"),
+        ("procedural:mug", "procedural:<kind>:<seed>"),
+        ("/nonexistent/thing.obj", "thing.object.toml"),
+    ] {
+        let o = mfp(&["grasp-scene", spec, "--out", out.to_str().unwrap()]);
+        assert!(!o.status.success(), "{spec}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(err.trim_end().lines().count(), 1, "{spec}: {err}");
+        assert!(err.contains(needle), "{spec}: {err}");
+    }
+    assert!(!out.exists(), "nothing is written for a bad object");
+}
