@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 
 use envs::EnvError;
 use envs::grasp::{
-    GraspMdp, GraspObject, GraspParams, GraspView, PROCEDURAL_KINDS, PointColours, Polyline,
-    RenderParams, RenderView, Rgb, Scene, SuccessParams, TrueMesh, expert_labels, hand_polylines,
-    load_object, procedural_object,
+    GraspMdp, GraspObject, GraspParams, GraspView, PALETTE, PROCEDURAL_KINDS, PointColours,
+    Polyline, RenderParams, RenderView, Scene, SuccessParams, TrueMesh, expert_labels,
+    hand_polylines, load_object, procedural_object,
 };
 use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
@@ -144,8 +144,10 @@ pub fn grasp_scene(spec: &str, out: &Path, opts: &SceneOptions) -> Result<Value,
 
         let grasps: Vec<bool> = labels.orientation.iter().map(|o| o.is_some()).collect();
         let expert = PointColours::flags(&grasps, "restart", "grasp");
+        // Each demonstration's hand, closed on the true mesh, in its own colour (the palette
+        // after the two of the point classes).
         let mut hands: Vec<Polyline> = Vec::new();
-        for &(p, o) in &demos {
+        for (i, &(p, o)) in demos.iter().enumerate() {
             if let Some(pose) = mdp.pose(p, o) {
                 let outcome = truth.evaluate(&hand, pose, spread)?;
                 hands.extend(hand_polylines(
@@ -153,11 +155,20 @@ pub fn grasp_scene(spec: &str, out: &Path, opts: &SceneOptions) -> Result<Value,
                     pose,
                     spread,
                     &outcome.closing.joints,
-                    Rgb([20, 20, 20]),
+                    PALETTE[2 + i % (PALETTE.len() - 2)],
                     2.0,
                 )?);
             }
         }
+        // Framed on the cloud and the hands, which stand far out of it.
+        let framed: Vec<_> = view
+            .points()
+            .iter()
+            .copied()
+            .chain(hands.iter().flat_map(|h| h.points.iter().copied()))
+            .collect();
+        let expert_picture =
+            RenderView::framing(&framed, direction, FOV_Y.to_radians(), width, height)?;
         let scene = Scene::new(view.points(), &expert)?
             .with_normals(Some(view.normals()))?
             .with_overlays(hands)?
@@ -167,8 +178,8 @@ pub fn grasp_scene(spec: &str, out: &Path, opts: &SceneOptions) -> Result<Value,
                 demos.len()
             ));
         let expert_stem = out.join(format!("view{k}_expert"));
-        render.write_png(&scene, &picture, expert_stem.with_extension("png"))?;
-        render.write_svg(&scene, &picture, expert_stem.with_extension("svg"))?;
+        render.write_png(&scene, &expert_picture, expert_stem.with_extension("png"))?;
+        render.write_svg(&scene, &expert_picture, expert_stem.with_extension("svg"))?;
 
         reports.push(json!({
             "view": k,
