@@ -5,6 +5,7 @@ mod grasp_camera;
 mod grasp_hand;
 mod grasp_mdp;
 mod grasp_objects;
+mod grasp_protocol;
 mod grasp_render;
 mod grasp_shapes;
 mod grasp_success;
