@@ -1,7 +1,21 @@
-//! The grasp environment (paper §5.2, DESIGN.md §5): objects with exactly known handles, a
-//! simulated depth camera, cloud processing, and a Barrett hand.
+//! The grasp environment (paper §5.2, DESIGN.md §5): grasping unknown objects by their handles
+//! from noisy, self-occluded point clouds with a Barrett hand.
 //!
-//! Units are metres throughout; frames are right-handed with `+z` up in object frames.
+//! - Objects with exactly known handles: meshes from OBJ, STL or PLY with their
+//!   `<stem>.object.toml` sidecar ([`load_object`]) and ten procedural kinds
+//!   ([`procedural_object`], [`PROCEDURAL_KINDS`]).
+//! - A seeded depth camera ([`DepthCamera`]) and the cloud processing ([`ValidCloudParams`]:
+//!   voxels, normals, scatter descriptors, the k-NN graph).
+//! - The Barrett hand ([`BarrettHand`]): kinematics, the approach along a normal
+//!   ([`approach_pose`]) and the closing simulation that yields the 30 collision features.
+//! - The 3-step grasp MDP of one view ([`GraspView`], [`GraspMdp`], [`GraspEnv`]): features R1
+//!   and R2, the state graphs, the explicit finite model.
+//! - The ground truth: the success test on the true mesh ([`TrueMesh`]) and the expert
+//!   ([`expert_labels`]); learners never see either.
+//! - Pictures of clouds coloured by labels or values, to PNG and SVG ([`ValidRenderParams`]).
+//!
+//! Units are metres throughout; frames are right-handed with `+z` up in object frames. The
+//! choices the paper leaves open are derived in `docs/algorithms.md` §11.
 
 mod camera;
 mod cloud;
