@@ -1,7 +1,7 @@
 //! Procedural objects with exactly known handles (DESIGN.md §5, "procedural and real meshes"):
 //! their handle triangles and grip axis come from the construction, not from labelling.
 
-use std::f64::consts::{FRAC_PI_2, TAU};
+use std::f64::consts::TAU;
 
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, RngExt};
@@ -131,29 +131,7 @@ impl MugShape {
         let rc = self.corner_radius;
         let top = self.handle_height + self.span / 2.0;
         let bot = self.handle_height - self.span / 2.0;
-        let m = self.corner_segments;
-        let mut c = Vec::with_capacity(2 * m + 4);
-        c.push(Point3::new(x0, 0.0, top));
-        // Top corner: centre (xo − rc, top − rc), angle from π/2 down to 0.
-        for j in 0..=m {
-            let a = FRAC_PI_2 * (1.0 - j as f64 / m as f64);
-            c.push(Point3::new(
-                xo - rc + rc * a.cos(),
-                0.0,
-                top - rc + rc * a.sin(),
-            ));
-        }
-        // Bottom corner: centre (xo − rc, bot + rc), angle from 0 down to −π/2.
-        for j in 0..=m {
-            let a = -FRAC_PI_2 * (j as f64 / m as f64);
-            c.push(Point3::new(
-                xo - rc + rc * a.cos(),
-                0.0,
-                bot + rc + rc * a.sin(),
-            ));
-        }
-        c.push(Point3::new(x0, 0.0, bot));
-        c
+        super::shapes::d_loop(x0, x0, xo, top, bot, rc, self.corner_segments)
     }
 
     /// The grip: the straight part of the handle's centreline, top to bottom.

@@ -177,11 +177,12 @@ fn polygon_radius(n: usize, phi: f64) -> f64 {
     (PI / n as f64).cos() / (local - step / 2.0).cos()
 }
 
-/// The centreline of a D-loop handle in the plane `y = 0`, as for [`MugShape`]: from
+/// The centreline of a D-loop handle in the plane `y = 0` (the mug's, the pitcher's and the
+/// teapot's): from
 /// `(x_top, top)` out along the top arm, round a quarter-circle corner of radius `rc` (`m`
 /// segments), straight down at `x = x_grip` (the grip, from `top − rc` to `bot + rc`), round
 /// the bottom corner, and back along the bottom arm to `(x_bot, bot)`.
-fn d_loop(
+pub(super) fn d_loop(
     x_top: f64,
     x_bot: f64,
     x_grip: f64,
