@@ -61,7 +61,10 @@ fn split(object: &GraspObject, params: &ValidGraspParams) {
         for p in 0..mdp.num_points() {
             for o in 0..mdp.num_orientations() {
                 if let Some(pose) = mdp.pose(p, o) {
-                    let c = params.hand().close(&cloud, pose, 0.0).expect("valid");
+                    let c = params
+                        .hand()
+                        .close(&cloud, pose, params.spread())
+                        .expect("valid");
                     touches += c.finger_touches.iter().filter(|&&t| t).count();
                 }
             }
@@ -69,11 +72,20 @@ fn split(object: &GraspObject, params: &ValidGraspParams) {
         touches
     });
     let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    // The closings are timed on this thread alone, the build and the graph on the pool: the
+    // difference is the rest of the build only when the pool has one thread.
+    let rest = if rayon::current_num_threads() == 1 {
+        format!(
+            "; the rest of the build (approaches, features, other graphs) {:.1} ms",
+            ms(t_build.saturating_sub(t_graph + t_close))
+        )
+    } else {
+        String::from("; run with RAYON_NUM_THREADS=1 for the rest of the build")
+    };
     eprintln!(
         "voxel {:.0} mm: {} raw points, {} surface points × {} orientations; capture {:.1} ms, \
-         processing {:.1} ms, MDP build {:.1} ms; of which, timed apart on one thread: point \
-         graph {:.1} ms, closings {:.1} ms (with RAYON_NUM_THREADS=1 the rest of the build — \
-         approaches, features, other graphs — is {:.1} ms)",
+         processing {:.1} ms, MDP build {:.1} ms; of which: point graph {:.1} ms, closings \
+         {:.1} ms (one thread){rest}",
         params.cloud().voxel() * 1e3,
         raw.len(),
         view.len(),
@@ -83,7 +95,6 @@ fn split(object: &GraspObject, params: &ValidGraspParams) {
         ms(t_build),
         ms(t_graph),
         ms(t_close),
-        ms(t_build.saturating_sub(t_graph + t_close)),
     );
 }
 

@@ -23,6 +23,7 @@ fn bench_success(c: &mut Criterion) {
     .unwrap();
     let params = SuccessParams::default().check().unwrap();
     let tm = TrueMesh::new(&obj, params).unwrap();
+    eprintln!("pybullet mug: {} surface samples", tm.samples().len());
     let hand = HandParams::default().check().unwrap();
     // Approaching the handle along −y, closing along −x, the palm 155 mm out (the fingertips
     // clear of the body; see the success tests), and the same hand 70 mm closer (fingertips

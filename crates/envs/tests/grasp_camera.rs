@@ -454,8 +454,10 @@ proptest! {
             prop_assert!(l1 >= l2 && l2 >= l3 && l3 >= 0.0);
             prop_assert!((l1 + l2 + l3 - trace).abs() <= 1e-9 * trace.max(1e-12));
             prop_assert!((l1 * l2 * l3 - det).abs() <= 1e-9 * trace.powi(3).max(1e-30));
-            let sum: f64 = s.linearity + s.planarity + s.scattering;
-            prop_assert!((sum - 1.0).abs() < 1e-9);
+            // The surface variation from the covariance's trace, independent of the sorting.
+            if trace > 1e-12 {
+                prop_assert!((s.curvature - l3 / trace).abs() <= 1e-9);
+            }
             prop_assert!(s.curvature <= 1.0 / 3.0 + 1e-12);
         }
     }
@@ -505,7 +507,7 @@ fn the_knn_graph_links_every_point_to_its_nearest_neighbours() {
             .map(|j| ((pts[i] - pts[j]).norm(), j))
             .collect();
         d.sort_by(|a, b| a.0.total_cmp(&b.0));
-        for &(_, j) in &d[..5] {
+        for &(_, j) in &d[..6] {
             assert!(g.neighbors(i).contains(&(j as u32)));
         }
     }

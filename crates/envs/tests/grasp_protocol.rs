@@ -36,12 +36,9 @@ fn expert_demonstrations_on_the_pybullet_mug_are_paid_handle_grasps() {
     assert!(view.has_handle_points());
     let mdp = GraspMdp::build(&view, &params).unwrap();
     let (np, no) = (mdp.num_points(), mdp.num_orientations());
-    let poses: Vec<_> = (0..np * no)
-        .map(|i| mdp.pose(i / no, i % no).copied())
-        .collect();
     let truth = TrueMesh::new(&object, SuccessParams::default().check().unwrap()).unwrap();
     let hand = params.hand();
-    let labels = expert_labels(&truth, hand, &poses, no, params.spread()).unwrap();
+    let labels = expert_labels(&truth, hand, mdp.poses(), no, params.spread()).unwrap();
     let demos = labels.demonstrations(6, &mut rng);
     assert!(
         !demos.is_empty(),
@@ -59,6 +56,7 @@ fn expert_demonstrations_on_the_pybullet_mug_are_paid_handle_grasps() {
         assert!(outcome.success && outcome.contacts_on_handle && outcome.approach_clear);
         assert!(outcome.margin.unwrap() >= 0.0);
         assert_eq!(labels.orientation[p], Some(o));
+        assert_eq!(labels.joints[p], Some(outcome.closing.joints));
         on_handle_points += usize::from(view.handle()[p]);
         // The task's reward pays the demonstration: choose p, then o, then close.
         let (s0, ()) = env.reset(Some(0));

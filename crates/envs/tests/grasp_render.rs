@@ -118,6 +118,12 @@ fn splats_shrink_with_depth() {
 fn viridis_endpoints_and_monotone_lightness() {
     assert_eq!(viridis(0.0).hex(), "#440154");
     assert_eq!(viridis(1.0).hex(), "#fde725");
+    // The middle: matplotlib's viridis at 0.5 is (0.1287, 0.5633, 0.5512) ≈ (33, 144, 141),
+    // within a step of the neighbouring entry of its 256-colour table.
+    let Rgb(mid) = viridis(0.5);
+    for (got, want) in mid.iter().zip([33u8, 144, 141]) {
+        assert!(got.abs_diff(want) <= 2, "{mid:?}");
+    }
     // Strictly increasing at the control points; between them, rounding to 8 bits may wobble
     // by a fraction of one quantisation step (about 0.3 in L*).
     for k in 1..=16 {

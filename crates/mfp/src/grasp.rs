@@ -117,17 +117,17 @@ pub fn grasp_scene(spec: &str, out: &Path, opts: &SceneOptions) -> Result<Value,
     let (width, height) = (opts.width, opts.width * 3 / 4);
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let views = GraspView::capture_all(&object, &params, &mut rng)?;
+    // The protocol's cameras look at the centre of the object's bounding box.
+    let (lo, hi) = object.mesh.bounding_box();
+    let look_at = nalgebra::center(&lo, &hi);
     let mut reports = Vec::new();
     for (k, view) in views.iter().enumerate() {
         let mdp = GraspMdp::build(view, &params)?;
         let n_o = mdp.num_orientations();
-        let poses: Vec<_> = (0..mdp.num_points())
-            .flat_map(|p| (0..n_o).map(move |o| (p, o)))
-            .map(|(p, o)| mdp.pose(p, o).copied())
-            .collect();
-        let labels = expert_labels(&truth, &hand, &poses, n_o, spread)?;
+        let labels = expert_labels(&truth, &hand, mdp.poses(), n_o, spread)?;
         let demos = labels.demonstrations(opts.demos, &mut rng);
-        let direction = view.viewpoint() - centre(view);
+        // From the object's centre towards the camera: the side the camera saw.
+        let direction = view.viewpoint() - look_at;
         let picture =
             RenderView::framing(view.points(), direction, FOV_Y.to_radians(), width, height)?;
 
@@ -148,17 +148,18 @@ pub fn grasp_scene(spec: &str, out: &Path, opts: &SceneOptions) -> Result<Value,
         // after the two of the point classes).
         let mut hands: Vec<Polyline> = Vec::new();
         for (i, &(p, o)) in demos.iter().enumerate() {
-            if let Some(pose) = mdp.pose(p, o) {
-                let outcome = truth.evaluate(&hand, pose, spread)?;
-                hands.extend(hand_polylines(
-                    &hand,
-                    pose,
-                    spread,
-                    &outcome.closing.joints,
-                    PALETTE[2 + i % (PALETTE.len() - 2)],
-                    2.0,
-                )?);
-            }
+            // A demonstration is a successful grasp: it has a pose and closed joints.
+            let (Some(pose), Some(joints)) = (mdp.pose(p, o), labels.joints[p]) else {
+                continue;
+            };
+            hands.extend(hand_polylines(
+                &hand,
+                pose,
+                spread,
+                &joints,
+                PALETTE[2 + i % (PALETTE.len() - 2)],
+                2.0,
+            )?);
         }
         // Framed on the cloud and the hands, which stand far out of it.
         let framed: Vec<_> = view
@@ -212,22 +213,6 @@ pub fn grasp_scene(spec: &str, out: &Path, opts: &SceneOptions) -> Result<Value,
             .as_bytes(),
     )?;
     Ok(value)
-}
-
-/// The centre of a view's points' bounding box (where the pictures look).
-fn centre(view: &GraspView) -> nalgebra::Point3<f64> {
-    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
-    for p in view.points() {
-        for k in 0..3 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
-    nalgebra::Point3::new(
-        (lo[0] + hi[0]) / 2.0,
-        (lo[1] + hi[1]) / 2.0,
-        (lo[2] + hi[2]) / 2.0,
-    )
 }
 
 impl From<EnvError> for CliError {

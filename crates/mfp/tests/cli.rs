@@ -238,13 +238,16 @@ fn demo_writes_its_outputs() {
     }
 }
 
-/// Checks the files of one `grasp-scene` view: PNG signature, an SVG document.
-fn check_scene_files(dir: &Path, report: &Value) {
+/// Checks the files of one `grasp-scene` view: PNGs of `width` × ¾ `width` pixels (the IHDR
+/// chunk's big-endian size), SVG documents.
+fn check_scene_files(dir: &Path, report: &Value, width: u32) {
     for f in report["files"].as_array().unwrap() {
         let name = f.as_str().unwrap();
         let bytes = std::fs::read(dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
         if name.ends_with(".png") {
             assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{name}");
+            let size = |at: usize| u32::from_be_bytes(bytes[at..at + 4].try_into().unwrap());
+            assert_eq!((size(16), size(20)), (width, width * 3 / 4), "{name}");
         } else {
             let text = String::from_utf8(bytes).unwrap();
             assert!(
@@ -276,14 +279,31 @@ fn grasp_scene_of_a_procedural_mug() {
     let views = v["views"].as_array().unwrap();
     assert_eq!(views.len(), 2);
     for r in views {
-        check_scene_files(&out, r);
+        check_scene_files(&out, r, 160);
         assert!(r["points"].as_u64().unwrap() > 100);
-        // The expert's demonstrations are grasps it labelled as successful, at distinct points.
+        assert_eq!(
+            r["handle_visible"],
+            r["handle_points"].as_u64().unwrap() > 0
+        );
+        // Six demonstrations (fewer where fewer points can be grasped), at distinct points.
         let demos = r["demonstrations"].as_array().unwrap();
-        assert!(demos.len() as u64 <= r["grasp_points"].as_u64().unwrap().min(6));
+        assert_eq!(
+            demos.len() as u64,
+            r["grasp_points"].as_u64().unwrap().min(6)
+        );
+        let mut points: Vec<u64> = demos.iter().map(|d| d[0].as_u64().unwrap()).collect();
+        points.sort_unstable();
+        points.dedup();
+        assert_eq!(points.len(), demos.len());
+        assert!(r["grasp_points"].as_u64() <= r["successful_grasps"].as_u64());
     }
-    // Views at 0° and 180° around the mug: the handle faces one of them.
-    assert!(views.iter().any(|r| r["handle_visible"] == true));
+    // Views at 0° and 180° around the mug: the handle faces one of them, and the expert
+    // grasps it there.
+    assert!(
+        views
+            .iter()
+            .any(|r| r["handle_visible"] == true && r["grasp_points"].as_u64().unwrap() > 0)
+    );
     let saved: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).unwrap()).unwrap();
     assert_eq!(saved, v);
@@ -347,7 +367,7 @@ fn grasp_scene_of_an_unseen_mesh_file() {
     ]));
     assert_eq!(v["object"], "crate_box");
     assert_eq!(v["triangles"], 24);
-    check_scene_files(&out, &v["views"][0]);
+    check_scene_files(&out, &v["views"][0], 160);
 }
 
 #[test]

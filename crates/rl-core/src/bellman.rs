@@ -1364,8 +1364,9 @@ fn horizon_totals(steps: Vec<BellmanFit>, norm: BellmanNorm) -> HorizonFit {
 /// Cost: the L2 closed forms factorise one sparse `Σn_t × Σn_t` system (faer, supernodal) and
 /// stay fast. The L1 program couples all steps in one KKT system, which clarabel factorises
 /// (QDLDL, not supernodal) at each of its ~10 iterations, and its fill grows like that of a
-/// 3-D grid: measured on a 50 × 50 grid (2 500 states per step, release build), H = 4 took
-/// about 9 s against 0.3 s for the sequential variant. Prefer the sequential variant, or L2,
+/// 3-D grid (the steps stacked on the grid's two dimensions), against the 2-D fill of each of
+/// the sequential variant's per-step programs: on grids of thousands of states the joint
+/// program is one to two orders of magnitude slower. Prefer the sequential variant, or L2,
 /// for long horizons over many states.
 pub fn horizon_bellman_error(
     steps: &[HorizonStep<'_>],

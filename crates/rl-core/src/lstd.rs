@@ -353,10 +353,9 @@ fn lstd_sparse_with_switch(
 
 /// The moments of CSR data as dense `d × d` matrices, for the dense solves: one pass over the
 /// transitions adding the sparse outer products `φ_i(φ_i − γφ′_i)ᵀ` (`plain = Some(γ)`), or
-/// `φ_iφ_iᵀ` and `φ_iφ′_iᵀ` separately (`None`, nested), straight into dense accumulators. For
-/// 100k × 1000 features with 10 nonzeros per row this takes a fifth of the time of faer's two
-/// sparse–sparse products (whose symbolic pass builds, sorts and then densifies a `d × d`
-/// pattern that is nearly full). With `Par::Rayon(k)` the rows are split into `k` contiguous
+/// `φ_iφ_iᵀ` and `φ_iφ′_iᵀ` separately (`None`, nested), straight into dense accumulators,
+/// rather than through faer's two sparse–sparse products, whose symbolic pass builds, sorts and
+/// then densifies a `d × d` pattern that is nearly full for such data. With `Par::Rayon(k)` the rows are split into `k` contiguous
 /// chunks, each with its own accumulators, summed in chunk order (reproducible for a given
 /// `k`; it costs `k` copies of the `d × d` moments).
 fn sparse_moments_dense(

@@ -257,6 +257,24 @@ impl std::fmt::Debug for ScanTarget {
     }
 }
 
+/// The mesh as a parry3d `TriMesh` (with its BVH), for ray casting. parry3d computes in f32:
+/// the boundary conversion loses ~0.1 µm at 1 m, far below the sensor noise and the success
+/// test's sampling. Errors: parry rejecting the mesh.
+pub(crate) fn parry_trimesh(mesh: &Mesh) -> Result<TriMesh, EnvError> {
+    let vertices: Vec<PVector> = mesh
+        .vertices()
+        .iter()
+        .map(|v| PVector::new(v.x as f32, v.y as f32, v.z as f32))
+        .collect();
+    TriMesh::new(vertices, mesh.triangles().to_vec()).map_err(|e| {
+        EnvError::param(
+            "mesh",
+            mesh.triangles().len(),
+            format!("parry rejected it: {e:?}"),
+        )
+    })
+}
+
 impl ScanTarget {
     /// A target from a mesh and one handle flag per triangle. Errors: a flag count different
     /// from the triangle count, or parry rejecting the mesh.
@@ -269,15 +287,7 @@ impl ScanTarget {
                 format!("one flag per triangle ({nt} triangles)"),
             ));
         }
-        // parry3d computes in f32: the boundary conversion loses ~0.1 µm at 1 m, far below
-        // the sensor noise.
-        let vertices: Vec<PVector> = mesh
-            .vertices()
-            .iter()
-            .map(|v| PVector::new(v.x as f32, v.y as f32, v.z as f32))
-            .collect();
-        let trimesh = TriMesh::new(vertices, mesh.triangles().to_vec())
-            .map_err(|e| EnvError::param("mesh", nt, format!("parry rejected it: {e:?}")))?;
+        let trimesh = parry_trimesh(mesh)?;
         let normals = (0..nt).map(|t| mesh.triangle_normal(t)).collect();
         Ok(ScanTarget {
             trimesh,

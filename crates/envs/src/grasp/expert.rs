@@ -48,6 +48,9 @@ pub struct ExpertLabels {
     /// Per point, the grasp point of the chosen orientation's grasp (`None` where the expert
     /// restarts).
     pub grasp_point: Vec<Option<Point3<f64>>>,
+    /// Per point, the joint angles of the chosen grasp's hand closed on the true mesh (`None`
+    /// where the expert restarts): what a picture of the expert's grasp draws.
+    pub joints: Vec<Option<[FingerJoints; 3]>>,
 }
 
 /// Labels every `(p, o)` of `poses` (indexed `p · n_orientations + o`; `None` where the
@@ -100,6 +103,7 @@ pub fn expert_labels(
         .collect();
     let mut orientation = Vec::with_capacity(n_points);
     let mut grasp_point = Vec::with_capacity(n_points);
+    let mut joints = Vec::with_capacity(n_points);
     for p in 0..n_points {
         let mut best: Option<(usize, f64)> = None;
         for o in 0..n_orientations {
@@ -111,12 +115,10 @@ pub fn expert_labels(
                 }
             }
         }
+        let chosen = best.and_then(|(o, _)| outcomes[p * n_orientations + o].as_ref());
         orientation.push(best.map(|(o, _)| o));
-        grasp_point.push(best.and_then(|(o, _)| {
-            outcomes[p * n_orientations + o]
-                .as_ref()
-                .map(|out| out.grasp_point)
-        }));
+        grasp_point.push(chosen.map(|out| out.grasp_point));
+        joints.push(chosen.map(|out| out.closing.joints));
     }
     Ok(ExpertLabels {
         n_points,
@@ -124,6 +126,7 @@ pub fn expert_labels(
         success,
         orientation,
         grasp_point,
+        joints,
     })
 }
 

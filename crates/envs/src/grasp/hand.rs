@@ -61,7 +61,7 @@ const PROXIMAL_POINTS: usize = 5;
 /// Slack on the contact distance when reading contacts off a final configuration: the analytic
 /// sweep stops with a point exactly at (or, for coupled distal points, up to 0.1 µm beyond) the
 /// contact distance, and rounding must not drop that contact.
-const CONTACT_SLACK: f64 = 1e-6;
+pub(crate) const CONTACT_SLACK: f64 = 1e-6;
 /// The coupled-distal sweep stops advancing when the gap to contact is below this (metres).
 const ADVANCE_TOLERANCE: f64 = 1e-7;
 
@@ -178,6 +178,7 @@ impl HandParams {
         Ok(BarrettHand {
             params: *self,
             rings,
+            table: CoupledTable::new(self),
         })
     }
 }
@@ -214,6 +215,8 @@ pub struct BarrettHand {
     /// Per distal point: `t` past the distal joint and the radii `[r_lo, r_hi]` (from the
     /// proximal joint) that the point covers under the coupled drive.
     rings: [[f64; 3]; POINTS_PER_FINGER - PROXIMAL_POINTS],
+    /// The coupled drive's distal link, tabulated once for the tabulated advancement.
+    table: CoupledTable,
 }
 
 /// The closing simulation's outcome.
@@ -529,12 +532,14 @@ impl BarrettHand {
     ) -> Result<Closing, EnvError> {
         self.check_angle("spread", spread, self.params.spread_max)?;
         let mut joints = [FingerJoints::default(); 3];
-        let mut bufs: [Vec<PlanePoint>; 3] = Default::default();
-        self.candidates(cloud, pose, spread, &mut bufs);
-        let table = CoupledTable::new(&self.params);
-        for (j, buf) in joints.iter_mut().zip(&bufs) {
-            *j = self.close_finger(buf, &table);
-        }
+        // The candidate buffers of this thread, reused across closings (an MDP runs thousands
+        // on each worker thread).
+        CANDIDATES.with_borrow_mut(|bufs| {
+            self.candidates(cloud, pose, spread, bufs);
+            for (j, buf) in joints.iter_mut().zip(bufs.iter()) {
+                *j = self.close_finger(buf, &self.table);
+            }
+        });
         let points = self.finger_points(spread, &joints)?;
         let c = self.params.contact_distance + CONTACT_SLACK;
         let mut contacts = [false; FINGER_POINTS];
@@ -611,7 +616,7 @@ impl BarrettHand {
         for b in bufs.iter_mut() {
             b.clear();
             // Growing the buffers costs more than the pass's arithmetic: start at an object-sized
-            // share of the cloud.
+            // share of the cloud (a no-op once the thread's buffers have grown).
             b.reserve(xs.len() / 4);
         }
         let mut tail = [[f64::NAN; BLOCK]; 3];
@@ -883,6 +888,11 @@ struct CoupledDrive {
     speed: f64,
 }
 
+thread_local! {
+    /// Per-thread candidate buffers of [`BarrettHand::close`], one per finger.
+    static CANDIDATES: std::cell::RefCell<[Vec<PlanePoint>; 3]> = Default::default();
+}
+
 /// Intervals of the coupled-drive table over `[0, proximal_max]`.
 const TABLE_STEPS: usize = 128;
 /// Steps of the tabulated advancement before [`BarrettHand::coupled_entry`] gives up on proving
@@ -898,6 +908,7 @@ const TABLE_ANGLE_MARGIN: f64 = 1e-9;
 /// `L_p (cos θᵢ, sin θᵢ)` and the link direction `(cos ψᵢ, sin ψᵢ)`, `ψᵢ = 4θᵢ/3 + bend`, so
 /// that a distal point at `t` is `joint + t · direction` (plane coordinates, as
 /// [`BarrettHand::plane_point`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct CoupledTable {
     proximal_length: f64,
     step: f64,

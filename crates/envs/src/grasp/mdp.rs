@@ -501,10 +501,8 @@ impl GraspView {
             ));
         }
         let cp = params.cloud();
-        let mut down = cp.downsample(&PointCloud {
-            normals: None,
-            ..cloud.clone()
-        });
+        // `estimate_normals` replaces whatever normals the capture carried.
+        let mut down = cp.downsample(cloud);
         cp.estimate_normals(&mut down, viewpoint)?;
         let descriptors = cp.descriptors(&down.points)?;
         let normals = down.normals.take().expect("estimated above");
@@ -692,6 +690,12 @@ impl GraspMdp {
             "({p}, {o}) out of range"
         );
         p * self.orientations.len() + o
+    }
+
+    /// Every pair's approach pose, indexed `p·O + o` (the input of
+    /// [`expert_labels`](super::expert_labels)).
+    pub fn poses(&self) -> &[Option<Isometry3<f64>>] {
+        &self.poses
     }
 
     /// The approach pose of `(p, o)` (world from palm), `None` where the approach found none.

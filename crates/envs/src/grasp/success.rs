@@ -21,12 +21,13 @@
 //!   `|Δs| ≤ 1/(2 n_s)`, `|D(w)| ≤ max(|ab|, |ac|)`, `s_i |Δw| |bc| ≤ (i + 1)|bc| / (2 n_s m_i)`:
 //!   every point of the surface lies within `h` of a sample. A triangle gets about
 //!   `max(|ab|, |ac|) · |bc| / (2h²)` samples, close to `area / h²` for slivers and
-//!   well-shaped triangles alike (a subdivision into `n²` sub-triangles needed 13 times more on
-//!   that mug); only flat obtuse triangles (three nearly collinear corners with no short edge)
+//!   well-shaped triangles alike (a subdivision into `n²` sub-triangles, sized by the longest
+//!   edge, spends `n²` samples on a sliver whatever its area); only flat obtuse triangles (three nearly collinear corners with no short edge)
 //!   are oversampled. Contacts are therefore detected when the true surface comes
 //!   within between `c − h` and `c` of a finger point. The default `h = 1.5 mm` keeps that
 //!   below the camera's noise at working range and a quarter of the 6 mm contact distance, at
-//!   about 34,000 samples for the pybullet mug.
+//!   about 34,000 samples for the pybullet mug (`cargo bench -p mfp-benches --bench
+//!   grasp_success` prints the count).
 //! * **Collision-free approach.** The open hand (all joints 0, the given spread) is taken to
 //!   have travelled along its own `+z` from infinitely far to the pose. Every point of the hand
 //!   sweeps a half-line behind it, so the approach is clear iff no such half-line meets the mesh.
@@ -38,7 +39,7 @@
 //!   backwards along `−z` (parry's BVH, both faces, hits at any distance, including a sample
 //!   inside a closed mesh, whose ray leaves through the surface). A mesh feature thinner than
 //!   `s` across the swept surfaces can slip through; the default `s = 2 mm` is below the
-//!   thickness of any handle we model (the real mugs' are 7–11 mm). The fingers' 25 × 21 mm
+//!   thickness of any handle we model. The fingers' 25 × 21 mm
 //!   cross-section is not swept, as the closing does not model it either beyond its contact
 //!   distance.
 //! * **Closing.** [`BarrettHand::close`] against the dense samples, from the open hand at the
@@ -68,13 +69,12 @@ use parry3d::math::Vector as PVector;
 use parry3d::query::Ray;
 use parry3d::shape::{CompositeShapeRef, TriMesh};
 
-use super::hand::{BarrettHand, Closing, ClosingCloud, FINGER_POINTS, FingerJoints};
+use super::camera::parry_trimesh;
+// Contact samples are collected with the closing's own slack, so a flagged finger point finds
+// its samples.
+use super::hand::{BarrettHand, CONTACT_SLACK, Closing, ClosingCloud, FINGER_POINTS, FingerJoints};
 use super::mesh::GraspObject;
 use crate::error::EnvError;
-
-/// Slack on the contact distance when collecting contact samples: the closing reads its
-/// contacts with the same 1 µm slack, so a flagged finger point finds its samples.
-const CONTACT_SLACK: f64 = 1e-6;
 
 /// Parameters of the success test; check with [`SuccessParams::check`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -370,14 +370,7 @@ impl TrueMesh {
     pub fn new(object: &GraspObject, params: ValidSuccessParams) -> Result<TrueMesh, EnvError> {
         let mesh = &object.mesh;
         let nt = mesh.triangles().len();
-        // parry3d computes in f32 (≈ 0.1 µm at 1 m, far below the sampling spacing).
-        let vertices: Vec<PVector> = mesh
-            .vertices()
-            .iter()
-            .map(|v| PVector::new(v.x as f32, v.y as f32, v.z as f32))
-            .collect();
-        let trimesh = TriMesh::new(vertices, mesh.triangles().to_vec())
-            .map_err(|e| EnvError::param("mesh", nt, format!("parry rejected it: {e:?}")))?;
+        let trimesh = parry_trimesh(mesh)?;
         let h = params.sample_spacing();
         let fans: Vec<Fan> = (0..nt).map(|t| Fan::new(mesh.triangle(t), h)).collect();
         let total = fans

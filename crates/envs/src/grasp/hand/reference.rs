@@ -2,41 +2,14 @@
 //! pass over the cloud pushing each finger's candidates, then per finger a proximal scan, a
 //! coupled-distal scan and a breakaway scan over every candidate, each pruned by the angular
 //! lower bound alone, and one k-d tree nearest-point query per finger point. The optimised
-//! [`BarrettHand::close`] must return exactly the same [`Closing`].
+//! [`BarrettHand::close`] must return exactly the same [`Closing`]. The closed form
+//! [`circle_entry`] was not changed by the optimisation and is shared.
 
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
 use nalgebra::Isometry3;
 
 use super::*;
-
-/// The reference [`circle_entry`].
-pub(super) fn circle_entry_reference(
-    s: f64,
-    rho: f64,
-    alpha: f64,
-    h2: f64,
-    c: f64,
-    lo: f64,
-    hi: f64,
-) -> Option<f64> {
-    let num = s * s + rho * rho + h2 - c * c;
-    if rho <= 0.0 {
-        // On the axis: the distance does not change with ψ.
-        return (num <= 0.0).then_some(lo);
-    }
-    let kappa = num / (2.0 * s * rho);
-    if kappa > 1.0 {
-        return None;
-    }
-    let delta = kappa.max(-1.0).acos();
-    let off = (lo - alpha + PI).rem_euclid(TAU) - PI;
-    if off.abs() <= delta {
-        return Some(lo);
-    }
-    let entry = lo + (alpha - delta - lo).rem_euclid(TAU);
-    (entry <= hi).then_some(entry)
-}
 
 impl BarrettHand {
     /// The reference [`BarrettHand::close`].
@@ -160,9 +133,7 @@ impl BarrettHand {
             let alpha = q.b.atan2(q.a);
             for k in 0..PROXIMAL_POINTS {
                 let hi = theta_prox.min(theta_max);
-                if let Some(th) =
-                    circle_entry_reference(self.point_arc(k), q.rho, alpha, q.h2, c, lo, hi)
-                {
+                if let Some(th) = circle_entry(self.point_arc(k), q.rho, alpha, q.h2, c, lo, hi) {
                     theta_prox = theta_prox.min(th);
                 }
             }
@@ -226,7 +197,7 @@ impl BarrettHand {
             let alpha = b.atan2(a);
             for k in PROXIMAL_POINTS..POINTS_PER_FINGER {
                 let t = self.point_arc(k) - p.proximal_length;
-                if let Some(ps) = circle_entry_reference(t, rho, alpha, q.h2, c, psi0, psi) {
+                if let Some(ps) = circle_entry(t, rho, alpha, q.h2, c, psi0, psi) {
                     psi = psi.min(ps);
                 }
             }
