@@ -79,13 +79,14 @@ pub fn expert_labels(
             format!("one pose per (point, orientation): a multiple of {n_orientations}"),
         ));
     }
-    // Validates the spread once, whatever the poses.
-    hand.finger_points(spread, &[FingerJoints::default(); 3])?;
+    // The hand's sweep points, once for every pose (this also validates the spread, whatever
+    // the poses).
+    let sweep = true_mesh.sweep_points(hand, spread)?;
     let outcomes: Vec<Option<GraspOutcome>> = poses
         .par_iter()
         .map(|pose| match pose {
             Some(pose) if true_mesh.has_handle() && true_mesh.axes_can_pass(pose) => {
-                if true_mesh.approach_clear(hand, pose, spread)? {
+                if true_mesh.approach_clear_with(pose, &sweep) {
                     true_mesh
                         .evaluate_after_approach(hand, pose, spread, true)
                         .map(Some)

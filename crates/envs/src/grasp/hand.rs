@@ -423,7 +423,7 @@ impl BarrettHand {
 
     /// Proximal joint position and outward direction `u` of finger `finger` (0, 1, 2) at
     /// `spread`, palm frame (see the module documentation).
-    fn finger_base(&self, finger: usize, spread: f64) -> (Point3<f64>, Vector3<f64>) {
+    pub(crate) fn finger_base(&self, finger: usize, spread: f64) -> (Point3<f64>, Vector3<f64>) {
         let p = &self.params;
         let (sin, cos) = spread.sin_cos();
         match finger {

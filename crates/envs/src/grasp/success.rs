@@ -482,40 +482,50 @@ impl TrueMesh {
         pose: &Isometry3<f64>,
         spread: f64,
     ) -> Result<bool, EnvError> {
-        // Validates the spread with the hand's own check.
-        hand.finger_points(spread, &[FingerJoints::default(); 3])?;
+        Ok(self.approach_clear_with(pose, &self.sweep_points(hand, spread)?))
+    }
+
+    /// The points of the open hand at `spread` (palm frame) whose backward rays the approach
+    /// test casts: its centreline segments sampled at the sweep spacing, then the palm disc's
+    /// centre and rings (see the module documentation). Errors: `spread` outside the hand's
+    /// range.
+    pub(crate) fn sweep_points(
+        &self,
+        hand: &BarrettHand,
+        spread: f64,
+    ) -> Result<Vec<Point3<f64>>, EnvError> {
+        let s = self.params.sweep_spacing();
+        let mut out = Vec::new();
+        for [a, b] in open_hand_segments(hand, spread)? {
+            let m = (((b - a).norm() / s).ceil() as usize).max(1);
+            out.extend((0..=m).map(|i| a + (b - a) * (i as f64 / m as f64)));
+        }
+        let r = hand.palm().radius;
+        let rings = ((r / s).ceil() as usize).max(1);
+        out.push(Point3::origin());
+        for k in 1..=rings {
+            let rho = r * k as f64 / rings as f64;
+            let n = ((2.0 * PI * rho / s).ceil() as usize).max(3);
+            out.extend((0..n).map(|i| {
+                let a = 2.0 * PI * i as f64 / n as f64;
+                Point3::new(rho * a.cos(), rho * a.sin(), 0.0)
+            }));
+        }
+        Ok(out)
+    }
+
+    /// [`TrueMesh::approach_clear`] with the hand's sweep points prepared once
+    /// ([`TrueMesh::sweep_points`]): no backward ray from them, at `pose`, meets the mesh.
+    pub(crate) fn approach_clear_with(&self, pose: &Isometry3<f64>, sweep: &[Point3<f64>]) -> bool {
         let back = pose * -Vector3::z();
         let dir = PVector::new(back.x as f32, back.y as f32, back.z as f32);
-        let hits = |p: Point3<f64>| {
+        !sweep.iter().any(|p| {
             let w = pose * p;
             let ray = Ray::new(PVector::new(w.x as f32, w.y as f32, w.z as f32), dir);
             CompositeShapeRef(&self.trimesh)
                 .cast_local_ray(&ray, f32::MAX, false)
                 .is_some()
-        };
-        let s = self.params.sweep_spacing();
-        for [a, b] in open_hand_segments(hand, spread) {
-            let m = (((b - a).norm() / s).ceil() as usize).max(1);
-            if (0..=m).any(|i| hits(a + (b - a) * (i as f64 / m as f64))) {
-                return Ok(false);
-            }
-        }
-        let r = hand.palm().radius;
-        let rings = ((r / s).ceil() as usize).max(1);
-        if hits(Point3::origin()) {
-            return Ok(false);
-        }
-        for k in 1..=rings {
-            let rho = r * k as f64 / rings as f64;
-            let n = ((2.0 * PI * rho / s).ceil() as usize).max(3);
-            for i in 0..n {
-                let a = 2.0 * PI * i as f64 / n as f64;
-                if hits(Point3::new(rho * a.cos(), rho * a.sin(), 0.0)) {
-                    return Ok(false);
-                }
-            }
-        }
-        Ok(true)
+        })
     }
 
     /// The success test of the grasp with the hand at `pose` (world from palm, e.g. from
@@ -632,32 +642,22 @@ impl TrueMesh {
 /// conventions: per finger the knuckle link in the palm plane (fingers 1/2 from the spread axis
 /// to the proximal joint, finger 3 from the palm's rim to its joint), the proximal link along
 /// `+z` and the distal link bent inwards by the fixed bend.
-pub(crate) fn open_hand_segments(hand: &BarrettHand, spread: f64) -> [[Point3<f64>; 2]; 9] {
+pub(crate) fn open_hand_segments(
+    hand: &BarrettHand,
+    spread: f64,
+) -> Result<[[Point3<f64>; 2]; 9], EnvError> {
+    // Validates the spread with the hand's own check.
+    hand.finger_points(spread, &[FingerJoints::default(); 3])?;
     let p = hand.params();
-    let (sin, cos) = spread.sin_cos();
-    let fingers = [
-        (
-            Point3::new(p.spread_axis_offset, 0.0, 0.0),
-            Vector3::new(sin, cos, 0.0),
-        ),
-        (
-            Point3::new(-p.spread_axis_offset, 0.0, 0.0),
-            Vector3::new(-sin, cos, 0.0),
-        ),
-        (Point3::origin(), Vector3::new(0.0, -1.0, 0.0)),
-    ];
     let (sb, cb) = p.distal_bend.sin_cos();
-    std::array::from_fn(|k| {
+    Ok(std::array::from_fn(|k| {
         let (f, part) = (k / 3, k % 3);
-        let (axis, u) = fingers[f];
-        let joint = if f < 2 {
-            axis + p.knuckle_length * u
-        } else {
-            Point3::new(0.0, -p.finger3_offset, 0.0)
-        };
+        let (joint, u) = hand.finger_base(f, spread);
         let distal = joint + p.proximal_length * Vector3::z();
         match part {
-            0 if f < 2 => [axis, joint],
+            // The knuckle links: fingers 1/2 from their spread axes (back along `u` by the
+            // knuckle length), finger 3 from the palm's rim.
+            0 if f < 2 => [joint - p.knuckle_length * u, joint],
             0 => [Point3::new(0.0, -p.palm_radius, 0.0), joint],
             1 => [joint, distal],
             _ => [
@@ -665,7 +665,7 @@ pub(crate) fn open_hand_segments(hand: &BarrettHand, spread: f64) -> [[Point3<f6
                 distal + p.distal_length * (cb * Vector3::z() - sb * u),
             ],
         }
-    })
+    }))
 }
 
 #[cfg(test)]
@@ -684,7 +684,7 @@ mod tests {
     fn the_open_hand_segments_carry_the_hand_s_own_finger_points() {
         let hand = HandParams::default().check().unwrap();
         for spread in [0.0, 0.7, PI / 2.0, PI] {
-            let segs = open_hand_segments(&hand, spread);
+            let segs = open_hand_segments(&hand, spread).unwrap();
             let pts = hand
                 .finger_points(spread, &[FingerJoints::default(); 3])
                 .unwrap();
