@@ -797,19 +797,19 @@ impl GraspMdp {
     /// The index of `state`. Errors: a point or orientation out of range.
     pub fn state_index(&self, state: GraspState) -> Result<usize, EnvError> {
         let (np, no) = (self.n_points, self.orientations.len());
-        match state {
-            GraspState::Start => Ok(0),
-            GraspState::Point(p) if p < np => Ok(1 + p),
-            GraspState::Pose { point, orientation } if point < np && orientation < no => {
-                Ok(1 + np + point * no + orientation)
-            }
-            GraspState::Done => Ok(1 + np + np * no),
-            _ => Err(EnvError::param(
+        let in_range = match state {
+            GraspState::Point(p) => p < np,
+            GraspState::Pose { point, orientation } => point < np && orientation < no,
+            GraspState::Start | GraspState::Done => true,
+        };
+        if !in_range {
+            return Err(EnvError::param(
                 "state",
                 format!("{state:?}"),
                 format!("out of range ({np} points, {no} orientations)"),
-            )),
+            ));
         }
+        Ok(layered_index(np, no, state))
     }
 
     /// The state of index `index`. Errors: `index ≥ S`.
@@ -979,13 +979,18 @@ impl GraspEnv {
     }
 
     fn index(&self, s: GraspState) -> usize {
-        let (np, no) = (self.n_points, self.n_orientations);
-        match s {
-            GraspState::Start => 0,
-            GraspState::Point(p) => 1 + p,
-            GraspState::Pose { point, orientation } => 1 + np + point * no + orientation,
-            GraspState::Done => 1 + np + np * no,
-        }
+        layered_index(self.n_points, self.n_orientations, s)
+    }
+}
+
+/// The layered index of a state (module documentation), with `np` points and `no`
+/// orientations; the caller keeps the state in range.
+fn layered_index(np: usize, no: usize, s: GraspState) -> usize {
+    match s {
+        GraspState::Start => 0,
+        GraspState::Point(p) => 1 + p,
+        GraspState::Pose { point, orientation } => 1 + np + point * no + orientation,
+        GraspState::Done => 1 + np + np * no,
     }
 }
 
