@@ -6,6 +6,7 @@ use std::f64::consts::TAU;
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, RngExt};
 
+use super::shapes::{check_counts, check_d_loop, d_loop};
 use crate::error::EnvError;
 use crate::grasp::mesh::{GraspObject, Mesh};
 
@@ -85,42 +86,19 @@ impl MugShape {
             ("corner_radius", self.corner_radius),
         ];
         check_cup(&sizes, self.radius, self.height, self.wall)?;
-        let (lo, hi) = (
-            self.handle_height - self.span / 2.0 - self.tube_radius,
-            self.handle_height + self.span / 2.0 + self.tube_radius,
-        );
-        if lo < 0.0 || hi > self.height {
-            return Err(EnvError::param(
-                "span",
-                self.span,
-                "a handle (with its tube) within the cup's height",
-            ));
-        }
-        if 2.0 * self.corner_radius >= self.span || self.corner_radius >= self.reach {
-            return Err(EnvError::param(
-                "corner_radius",
-                self.corner_radius,
-                "less than half the span and less than the reach",
-            ));
-        }
-        if self.tube_radius >= self.corner_radius {
-            return Err(EnvError::param(
-                "tube_radius",
-                self.tube_radius,
-                "less than the corner radius (the tube must not fold on itself)",
-            ));
-        }
-        if self.segments < 3 || self.tube_segments < 3 || self.corner_segments < 1 {
-            return Err(EnvError::param(
-                "segments",
-                format!(
-                    "{}, {}, {}",
-                    self.segments, self.tube_segments, self.corner_segments
-                ),
-                "at least 3 around the cup and the tube, 1 per corner",
-            ));
-        }
-        Ok(())
+        check_d_loop(
+            self.handle_height,
+            self.span,
+            self.reach,
+            self.corner_radius,
+            self.tube_radius,
+            (0.0, self.height),
+        )?;
+        check_counts(&[
+            ("segments", self.segments, 3),
+            ("tube_segments", self.tube_segments, 3),
+            ("corner_segments", self.corner_segments, 1),
+        ])
     }
 
     /// The handle's centreline in the `xz` plane, from inside the wall (at mid-wall) round the
@@ -131,7 +109,7 @@ impl MugShape {
         let rc = self.corner_radius;
         let top = self.handle_height + self.span / 2.0;
         let bot = self.handle_height - self.span / 2.0;
-        super::shapes::d_loop(x0, x0, xo, top, bot, rc, self.corner_segments)
+        d_loop(x0, x0, xo, top, bot, rc, self.corner_segments)
     }
 
     /// The grip: the straight part of the handle's centreline, top to bottom.

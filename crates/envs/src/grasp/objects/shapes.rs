@@ -138,7 +138,7 @@ fn check_non_negative(sizes: &[(&'static str, f64)]) -> Result<(), EnvError> {
 }
 
 /// Checks that every named count reaches its minimum.
-fn check_counts(counts: &[(&'static str, usize, usize)]) -> Result<(), EnvError> {
+pub(super) fn check_counts(counts: &[(&'static str, usize, usize)]) -> Result<(), EnvError> {
     for &(name, v, min) in counts {
         if v < min {
             return Err(EnvError::param(name, v, format!("at least {min} segments")));
@@ -215,7 +215,7 @@ pub(super) fn d_loop(
 
 /// Checks a D-loop: within `[lo, hi]` in height with its tube, corners that fit its arms
 /// (`2·corner < span`, `corner < reach`), a tube that does not fold (`tube < corner`).
-fn check_d_loop(
+pub(super) fn check_d_loop(
     handle_height: f64,
     span: f64,
     reach: f64,
