@@ -6,7 +6,7 @@ use std::f64::consts::TAU;
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, RngExt};
 
-use super::shapes::{check_counts, check_d_loop, d_loop};
+use super::shapes::{Parts, check_counts, check_d_loop, check_lengths, d_loop};
 use crate::error::EnvError;
 use crate::grasp::mesh::{GraspObject, Mesh};
 
@@ -133,22 +133,18 @@ impl MugShape {
     /// the grip polyline. Errors: a shape that fails the checks of the field documentation.
     pub fn build(&self) -> Result<GraspObject, EnvError> {
         self.check()?;
-        let (r, h, t) = (self.radius, self.height, self.wall);
-        let profile = cup_profile(r, h, t);
-        let mut vertices = Vec::new();
-        let mut triangles = Vec::new();
-        revolve(&profile, self.segments, &mut vertices, &mut triangles);
-        let n_body = triangles.len();
-        sweep_tube(
+        let mut parts = Parts::default();
+        parts.body(
+            &cup_profile(self.radius, self.height, self.wall),
+            self.segments,
+        );
+        parts.tube(
             &self.centreline(),
             self.tube_radius,
             self.tube_segments,
-            &mut vertices,
-            &mut triangles,
+            true,
         );
-        let handle = (0..triangles.len()).map(|k| k >= n_body).collect();
-        let mesh = Mesh::new(vertices, triangles)?;
-        GraspObject::new("procedural_mug", mesh, handle, vec![self.grip()])
+        parts.finish("procedural_mug", vec![self.grip()])
     }
 }
 
@@ -301,11 +297,7 @@ pub(super) fn check_cup(
     h: f64,
     t: f64,
 ) -> Result<(), EnvError> {
-    for &(name, v) in sizes {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(EnvError::param(name, v, "a finite positive length"));
-        }
-    }
+    check_lengths(sizes)?;
     if t >= r || t >= h {
         return Err(EnvError::param(
             "wall",
@@ -397,30 +389,18 @@ impl PanShape {
                 "a handle tube within the pan's height and narrower than its radius",
             ));
         }
-        if self.segments < 3 || self.tube_segments < 3 {
-            return Err(EnvError::param(
-                "segments",
-                format!("{}, {}", self.segments, self.tube_segments),
-                "at least 3 around the pan and the tube",
-            ));
-        }
-        let mut vertices = Vec::new();
-        let mut triangles = Vec::new();
-        revolve(
-            &cup_profile(r, h, t),
-            self.segments,
-            &mut vertices,
-            &mut triangles,
-        );
-        let n_body = triangles.len();
+        check_counts(&[
+            ("segments", self.segments, 3),
+            ("tube_segments", self.tube_segments, 3),
+        ])?;
+        let mut parts = Parts::default();
+        parts.body(&cup_profile(r, h, t), self.segments);
         let axis = [
             Point3::new(r - t / 2.0, 0.0, self.handle_height),
             Point3::new(r + self.handle_length, 0.0, self.handle_height),
         ];
-        sweep_tube(&axis, a, self.tube_segments, &mut vertices, &mut triangles);
-        let handle = (0..triangles.len()).map(|k| k >= n_body).collect();
-        let mesh = Mesh::new(vertices, triangles)?;
-        GraspObject::new("procedural_pan", mesh, handle, vec![self.grip()])
+        parts.tube(&axis, a, self.tube_segments, true);
+        parts.finish("procedural_pan", vec![self.grip()])
     }
 }
 
@@ -455,24 +435,10 @@ impl CupShape {
     pub fn build(&self) -> Result<GraspObject, EnvError> {
         let (r, h, t) = (self.radius, self.height, self.wall);
         check_cup(&[("radius", r), ("height", h), ("wall", t)], r, h, t)?;
-        if self.segments < 3 {
-            return Err(EnvError::param(
-                "segments",
-                self.segments,
-                "at least 3 around the cup",
-            ));
-        }
-        let mut vertices = Vec::new();
-        let mut triangles = Vec::new();
-        revolve(
-            &cup_profile(r, h, t),
-            self.segments,
-            &mut vertices,
-            &mut triangles,
-        );
-        let handle = vec![false; triangles.len()];
-        let mesh = Mesh::new(vertices, triangles)?;
-        GraspObject::new("procedural_cup", mesh, handle, Vec::new())
+        check_counts(&[("segments", self.segments, 3)])?;
+        let mut parts = Parts::default();
+        parts.body(&cup_profile(r, h, t), self.segments);
+        parts.finish("procedural_cup", Vec::new())
     }
 }
 
@@ -495,12 +461,8 @@ impl BoxShape {
     /// Builds the mesh: 8 corners, 12 outward triangles. Errors: a non-finite or non-positive
     /// side.
     pub fn build(&self) -> Result<GraspObject, EnvError> {
-        for (name, v) in ["size.x", "size.y", "size.z"].into_iter().zip(self.size) {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(EnvError::param(name, v, "a finite positive length"));
-            }
-        }
         let [sx, sy, sz] = self.size;
+        check_lengths(&[("size.x", sx), ("size.y", sy), ("size.z", sz)])?;
         // Corner k has x from bit 0, y from bit 1, z from bit 2.
         let vertices = (0..8)
             .map(|k| {

@@ -86,7 +86,7 @@ pub fn procedural_object(kind: &str, seed: u64) -> Result<GraspObject, EnvError>
 
 /// Vertices, triangles and handle flags gathered part by part.
 #[derive(Default)]
-struct Parts {
+pub(super) struct Parts {
     vertices: Vec<Point3<f64>>,
     triangles: Vec<[u32; 3]>,
     handle: Vec<bool>,
@@ -94,13 +94,19 @@ struct Parts {
 
 impl Parts {
     /// Adds the surface of revolution of `profile` (see `revolve`) as a body part.
-    fn body(&mut self, profile: &[(f64, f64)], segments: usize) {
+    pub(super) fn body(&mut self, profile: &[(f64, f64)], segments: usize) {
         revolve(profile, segments, &mut self.vertices, &mut self.triangles);
         self.handle.resize(self.triangles.len(), false);
     }
 
     /// Adds a closed tube along `centreline` (in the plane `y = 0`, see `sweep_tube`).
-    fn tube(&mut self, centreline: &[Point3<f64>], radius: f64, segments: usize, handle: bool) {
+    pub(super) fn tube(
+        &mut self,
+        centreline: &[Point3<f64>],
+        radius: f64,
+        segments: usize,
+        handle: bool,
+    ) {
         sweep_tube(
             centreline,
             radius,
@@ -111,14 +117,19 @@ impl Parts {
         self.handle.resize(self.triangles.len(), handle);
     }
 
-    fn finish(self, name: &str, grip: Vec<Vec<Point3<f64>>>) -> Result<GraspObject, EnvError> {
+    /// The object: its mesh, the parts' handle flags and the grip polylines.
+    pub(super) fn finish(
+        self,
+        name: &str,
+        grip: Vec<Vec<Point3<f64>>>,
+    ) -> Result<GraspObject, EnvError> {
         let mesh = Mesh::new(self.vertices, self.triangles)?;
         GraspObject::new(name, mesh, self.handle, grip)
     }
 }
 
 /// Checks that every named length is finite and positive.
-fn check_lengths(sizes: &[(&'static str, f64)]) -> Result<(), EnvError> {
+pub(super) fn check_lengths(sizes: &[(&'static str, f64)]) -> Result<(), EnvError> {
     for &(name, v) in sizes {
         if !(v.is_finite() && v > 0.0) {
             return Err(EnvError::param(name, v, "a finite positive length"));
