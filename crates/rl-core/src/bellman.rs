@@ -271,6 +271,26 @@ pub struct SparseMatrix {
 }
 
 impl SparseMatrix {
+    /// Removes the stored zeros (in place, rows kept in order).
+    fn drop_zeros(&mut self) {
+        let mut kept = 0;
+        let mut start = 0;
+        for i in 0..self.nrows {
+            let end = self.offsets[i + 1];
+            for k in start..end {
+                if self.values[k] != 0.0 {
+                    self.cols[kept] = self.cols[k];
+                    self.values[kept] = self.values[k];
+                    kept += 1;
+                }
+            }
+            start = end;
+            self.offsets[i + 1] = kept;
+        }
+        self.cols.truncate(kept);
+        self.values.truncate(kept);
+    }
+
     /// From `(row, col, value)` triplets; duplicates are summed. Errors: an index out of range
     /// ([`RlError::IndexOutOfRange`]), a non-finite value ([`RlError::NonFinite`]), a dimension
     /// beyond `u32` column indices.
@@ -684,6 +704,8 @@ impl EmpiricalTransitions {
             }
         }
         let mut matrix = SparseMatrix::from_triplets(nrows, ncols, triplets)?;
+        // A zero weight observes nothing: no entry, so that a row's pattern is what was seen.
+        matrix.drop_zeros();
         for i in 0..nrows {
             let r = matrix.offsets[i]..matrix.offsets[i + 1];
             let total: f64 = matrix.values[r.clone()].iter().sum();
@@ -777,10 +799,11 @@ impl EmpiricalTransitions {
         self.matrix.row(i)
     }
 
-    /// The rows with at least one observed non-terminal successor (a positive entry).
+    /// The rows with at least one observed non-terminal successor (every stored entry is
+    /// positive).
     pub fn observed(&self) -> Vec<usize> {
         (0..self.num_rows())
-            .filter(|&i| self.row(i).1.iter().any(|&p| p > 0.0))
+            .filter(|&i| self.matrix.offsets[i + 1] > self.matrix.offsets[i])
             .collect()
     }
 

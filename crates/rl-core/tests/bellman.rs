@@ -668,6 +668,18 @@ fn tr(s: usize, a: usize, s2: usize, t: usize, terminated: bool) -> Transition<u
 }
 
 #[test]
+fn zero_weights_observe_nothing() {
+    // Row 0: a zero weight only; row 1: a zero and a positive weight; row 2: nothing.
+    let t = EmpiricalTransitions::from_triplets(3, 2, &[(0, 1, 0.0), (1, 0, 0.0), (1, 1, 2.0)])
+        .unwrap();
+    assert_eq!(t.observed(), vec![1]);
+    assert_eq!(t.row(0), (&[][..], &[][..]));
+    assert_eq!(t.row(1), (&[1u32][..], &[1.0][..]));
+    // Indices are still checked on zero weights.
+    assert!(EmpiricalTransitions::from_triplets(3, 2, &[(0, 5, 0.0)]).is_err());
+}
+
+#[test]
 fn transitions_from_a_dataset_count_the_policy_actions() {
     let data = Dataset::from_episodes(vec![
         vec![tr(10, 1, 20, 0, false), tr(20, 0, 30, 1, false)],
