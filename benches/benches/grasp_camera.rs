@@ -9,35 +9,10 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use envs::grasp::{CameraParams, CloudParams, DepthCamera, Mesh, ScanTarget, sphere_mesh};
+use envs::grasp::{BoxShape, CameraParams, CloudParams, DepthCamera, ScanTarget, sphere_mesh};
 use nalgebra::{Point3, Vector3};
 use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
-
-/// An axis-aligned box with outward normals.
-fn cuboid(c: Point3<f64>, h: Vector3<f64>) -> Mesh {
-    let vs = (0..8)
-        .map(|k| {
-            let s = |b: usize| if k >> b & 1 == 1 { 1.0 } else { -1.0 };
-            c + Vector3::new(s(0) * h.x, s(1) * h.y, s(2) * h.z)
-        })
-        .collect();
-    let tris = vec![
-        [0, 2, 1],
-        [1, 2, 3],
-        [4, 5, 6],
-        [5, 7, 6],
-        [0, 1, 4],
-        [1, 5, 4],
-        [2, 6, 3],
-        [3, 6, 7],
-        [0, 4, 2],
-        [2, 4, 6],
-        [1, 3, 5],
-        [3, 7, 5],
-    ];
-    Mesh::new(vs, tris).expect("valid box")
-}
 
 fn capture(c: &mut Criterion) {
     let params = CameraParams::new().check().expect("defaults are valid");
@@ -46,8 +21,22 @@ fn capture(c: &mut Criterion) {
         DepthCamera::look_at(params, centre, Vector3::new(1.0, 0.3, 0.6), 0.6).expect("valid view");
     let sphere = ScanTarget::from_mesh(&sphere_mesh(centre, 0.25, 64, 128).expect("valid sphere"))
         .expect("valid target");
-    let block = ScanTarget::from_mesh(&cuboid(centre, Vector3::new(0.25, 0.2, 0.18)))
-        .expect("valid target");
+    // A 0.5 × 0.4 × 0.36 m box on the floor, seen from the same side at the same distance.
+    let block = ScanTarget::from_object(
+        &BoxShape {
+            size: [0.5, 0.4, 0.36],
+        }
+        .build()
+        .expect("valid box"),
+    )
+    .expect("valid target");
+    let box_cam = DepthCamera::look_at(
+        params,
+        Point3::new(0.0, 0.0, 0.18),
+        Vector3::new(1.0, 0.3, 0.6),
+        0.6,
+    )
+    .expect("valid view");
     let mut group = c.benchmark_group("grasp_capture_640x480");
     group.sample_size(20);
     group.measurement_time(Duration::from_secs(5));
@@ -57,7 +46,7 @@ fn capture(c: &mut Criterion) {
     });
     group.bench_function("box", |b| {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
-        b.iter(|| black_box(cam.capture(&block, &mut rng)))
+        b.iter(|| black_box(box_cam.capture(&block, &mut rng)))
     });
     group.finish();
 }
