@@ -450,6 +450,19 @@ impl RenderView {
         height: u32,
     ) -> Result<RenderView, EnvError> {
         let (centre, _) = bounding_sphere(points)?;
+        RenderView::look_from(centre, direction, distance, fov_y, width, height)
+    }
+
+    /// Looks at `centre` from `direction` at `distance` (the checks of
+    /// [`RenderView::look_at_cloud`] after the points).
+    fn look_from(
+        centre: Point3<f64>,
+        direction: Vector3<f64>,
+        distance: f64,
+        fov_y: f64,
+        width: u32,
+        height: u32,
+    ) -> Result<RenderView, EnvError> {
         if !(distance.is_finite() && distance > 0.0) {
             return Err(EnvError::param("distance", distance, "finite and positive"));
         }
@@ -476,16 +489,16 @@ impl RenderView {
         width: u32,
         height: u32,
     ) -> Result<RenderView, EnvError> {
-        let (_, radius) = bounding_sphere(points)?;
+        let (centre, radius) = bounding_sphere(points)?;
         if !(fov_y > 0.0 && fov_y < std::f64::consts::PI) || width == 0 || height == 0 {
             // Reported by `new`, with the right names.
-            return RenderView::look_at_cloud(points, direction, 1.0, fov_y, width, height);
+            return RenderView::look_from(centre, direction, 1.0, fov_y, width, height);
         }
         let fov_x = 2.0 * ((0.5 * fov_y).tan() * f64::from(width) / f64::from(height)).atan();
         let half = 0.5 * fov_y.min(fov_x);
         // A single point (radius 0) still needs a positive distance.
         let distance = 1.05 * radius.max(1e-3) / half.sin();
-        RenderView::look_at_cloud(points, direction, distance, fov_y, width, height)
+        RenderView::look_from(centre, direction, distance, fov_y, width, height)
     }
 
     /// The eye.
