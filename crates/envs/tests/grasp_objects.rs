@@ -6,6 +6,8 @@ use std::path::{Path, PathBuf};
 use envs::EnvError;
 use envs::grasp::load_object;
 
+use crate::mesh_checks::{assert_watertight, signed_volume};
+
 fn data(file: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../data/objects")
@@ -395,30 +397,9 @@ fn malformed_ply_and_dispatch_are_typed_errors() {
     assert_parse(r, "obj.object.toml", Some(2));
 }
 
-/// Each undirected edge is shared by exactly two triangles, which traverse it in opposite
-/// directions (a closed, consistently oriented surface).
-fn assert_watertight(tris: &[[u32; 3]]) {
-    let mut directed = std::collections::HashMap::new();
-    for t in tris {
-        for k in 0..3 {
-            *directed.entry((t[k], t[(k + 1) % 3])).or_insert(0usize) += 1;
-        }
-    }
-    for (&(a, b), &count) in &directed {
-        assert_eq!(count, 1, "edge {a}→{b} traversed {count} times");
-        assert_eq!(directed.get(&(b, a)), Some(&1), "edge {a}→{b} has no twin");
-    }
-}
-
-/// Signed volume by the divergence theorem, `V = Σ_t a·(b×c)/6`: positive for outward normals.
+/// Signed volume of the handle (or body) triangles of `o`.
 fn volume(o: &envs::grasp::GraspObject, handle: bool) -> f64 {
-    (0..o.handle.len())
-        .filter(|&t| o.handle[t] == handle)
-        .map(|t| {
-            let [a, b, c] = o.mesh.triangle(t);
-            a.coords.dot(&b.coords.cross(&c.coords)) / 6.0
-        })
-        .sum()
+    signed_volume(o, (0..o.handle.len()).filter(|&t| o.handle[t] == handle))
 }
 
 #[test]
@@ -443,8 +424,8 @@ fn procedural_mugs_are_watertight_exact_and_deterministic() {
             .filter(|&t| o.handle[t])
             .map(|t| o.mesh.triangles()[t])
             .collect();
-        assert_watertight(&body);
-        assert_watertight(&tube);
+        assert_watertight(&body, "mug body");
+        assert_watertight(&tube, "mug handle");
         // Exact volumes of the polygonal solids, independent of the mesh: an n-gon of
         // circumradius ρ has area (n/2)·sin(2π/n)·ρ²; the cup is the outer prism less the inner
         // one, the mitred tube is its section's area times the centreline's length.
@@ -551,7 +532,7 @@ fn procedural_pans_and_cups_are_watertight_exact_and_deterministic() {
                 .filter(|&t| o.handle[t] == handle)
                 .map(|t| o.mesh.triangles()[t])
                 .collect();
-            assert_watertight(&part);
+            assert_watertight(&part, "mesh");
         }
         let (r, h, t) = (pan.radius, pan.height, pan.wall);
         let body = ngon(pan.segments, 1.0) * (r * r * h - (r - t) * (r - t) * (h - t));
@@ -582,7 +563,7 @@ fn procedural_pans_and_cups_are_watertight_exact_and_deterministic() {
                 .unwrap()
         );
         assert!(!c.has_handle() && c.handle.iter().all(|&h| !h));
-        assert_watertight(c.mesh.triangles());
+        assert_watertight(c.mesh.triangles(), "mesh");
         let (r, h, t) = (cup.radius, cup.height, cup.wall);
         let v = ngon(cup.segments, 1.0) * (r * r * h - (r - t) * (r - t) * (h - t));
         assert!((volume(&c, false) - v).abs() < 1e-12);
@@ -648,7 +629,7 @@ fn procedural_boxes_are_closed_and_exact() {
                 .unwrap()
         );
         assert!(!o.has_handle());
-        assert_watertight(o.mesh.triangles());
+        assert_watertight(o.mesh.triangles(), "mesh");
         let [sx, sy, sz] = b.size;
         assert!((volume(&o, false) - sx * sy * sz).abs() < 1e-15);
         // Outward normals: each triangle's normal points away from the box's centre.
@@ -672,7 +653,7 @@ fn procedural_boxes_are_closed_and_exact() {
 fn spheres_are_closed_with_every_vertex_on_the_sphere() {
     let c = nalgebra::Point3::new(0.1, -0.2, 0.3);
     let m = envs::grasp::sphere_mesh(c, 0.05, 8, 12).unwrap();
-    assert_watertight(m.triangles());
+    assert_watertight(m.triangles(), "mesh");
     // 7 interior rings of 12 vertices plus two poles; 12 · 2 pole fans + 12 · 6 · 2 quads.
     assert_eq!(m.vertices().len(), 7 * 12 + 2);
     assert_eq!(m.triangles().len(), 2 * 12 + 12 * 6 * 2);

@@ -20,27 +20,9 @@ fn rng(seed: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed)
 }
 
-const HANDLELESS: [&str; 3] = ["cup", "bottle", "box"];
+use crate::mesh_checks::{assert_watertight, signed_volume};
 
-/// Every directed edge is used once and its reverse once: each undirected edge is shared by
-/// exactly two triangles traversing it in opposite directions (closed, consistently oriented).
-fn assert_watertight(o: &GraspObject) {
-    let mut directed = HashMap::new();
-    for t in o.mesh.triangles() {
-        for k in 0..3 {
-            *directed.entry((t[k], t[(k + 1) % 3])).or_insert(0usize) += 1;
-        }
-    }
-    for (&(a, b), &count) in &directed {
-        assert_eq!(count, 1, "{}: edge {a}→{b} used {count} times", o.name);
-        assert_eq!(
-            directed.get(&(b, a)),
-            Some(&1),
-            "{}: {a}→{b} has no twin",
-            o.name
-        );
-    }
-}
+const HANDLELESS: [&str; 3] = ["cup", "bottle", "box"];
 
 /// The triangles of each connected component (triangles sharing a vertex are connected).
 fn components(o: &GraspObject) -> Vec<Vec<usize>> {
@@ -70,16 +52,6 @@ fn components(o: &GraspObject) -> Vec<Vec<usize>> {
     let mut comps: Vec<Vec<usize>> = by_root.into_values().collect();
     comps.sort();
     comps
-}
-
-/// Signed volume by the divergence theorem, `Σ a·(b×c)/6`: positive for outward normals.
-fn volume(o: &GraspObject, tris: &[usize]) -> f64 {
-    tris.iter()
-        .map(|&t| {
-            let [a, b, c] = o.mesh.triangle(t);
-            a.coords.dot(&b.coords.cross(&c.coords)) / 6.0
-        })
-        .sum()
 }
 
 /// Distance from `p` to the triangle `abc` (closest point by regions, Ericson §5.1.5).
@@ -140,10 +112,10 @@ fn every_kind_is_closed_outward_and_labelled_by_part() {
                 o.name,
                 format!("procedural_{}_{seed}", kind.replace('-', "_"))
             );
-            assert_watertight(&o);
+            assert_watertight(o.mesh.triangles(), &o.name);
             let comps = components(&o);
             for c in &comps {
-                let v = volume(&o, c);
+                let v = signed_volume(&o, c.iter().copied());
                 assert!(v > 0.0, "{kind} {seed}: a component of volume {v}");
                 // A handle is a whole part: no component mixes handle and body triangles.
                 assert!(

@@ -10,4 +10,5 @@ mod grasp_render;
 mod grasp_shapes;
 mod grasp_success;
 mod gridworld;
+mod mesh_checks;
 mod smoothness;
