@@ -299,11 +299,13 @@ impl ValidCloudParams {
     }
 }
 
-fn rows(points: &[Point3<f64>]) -> Vec<[f64; 3]> {
+pub(super) fn rows(points: &[Point3<f64>]) -> Vec<[f64; 3]> {
     points.iter().map(|p| [p.x, p.y, p.z]).collect()
 }
 
-fn tree(rows: &[[f64; 3]]) -> Result<ImmutableKdTree<f64, 3>, EnvError> {
+/// The k-d tree over `rows`. Errors: a non-finite coordinate (naming its index), a failure of
+/// the build.
+pub(super) fn tree(rows: &[[f64; 3]]) -> Result<ImmutableKdTree<f64, 3>, EnvError> {
     if let Some(i) = rows.iter().position(|r| !r.iter().all(|x| x.is_finite())) {
         return Err(EnvError::param(
             "points",

@@ -249,17 +249,6 @@ impl ClosingCloud {
     /// Builds the k-d tree over `points` (any frame; hand poses must map into the same frame).
     /// Errors: a non-finite coordinate, or a failure of the k-d tree build.
     pub fn new(points: &[Point3<f64>]) -> Result<ClosingCloud, EnvError> {
-        if let Some((i, p)) = points
-            .iter()
-            .enumerate()
-            .find(|(_, p)| !p.coords.iter().all(|x| x.is_finite()))
-        {
-            return Err(EnvError::param(
-                "points",
-                format!("{p} at index {i}"),
-                "cloud coordinates must be finite",
-            ));
-        }
         if points.is_empty() {
             return Ok(ClosingCloud {
                 rows: Vec::new(),
@@ -268,9 +257,9 @@ impl ClosingCloud {
                 tree: None,
             });
         }
-        let rows: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
-        let tree = ImmutableKdTree::new_from_slice(&rows)
-            .map_err(|e| EnvError::param("points", rows.len(), format!("k-d tree: {e}")))?;
+        // The cloud processing's own checked k-d tree build.
+        let rows = super::cloud::rows(points);
+        let tree = super::cloud::tree(&rows)?;
         let columns = std::array::from_fn(|d| rows.iter().map(|r| r[d]).collect());
         let extent = rows.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
         Ok(ClosingCloud {
