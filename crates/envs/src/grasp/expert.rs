@@ -85,16 +85,8 @@ pub fn expert_labels(
     let outcomes: Vec<Option<GraspOutcome>> = poses
         .par_iter()
         .map(|pose| match pose {
-            Some(pose) if true_mesh.has_handle() && true_mesh.axes_can_pass(pose) => {
-                if true_mesh.approach_clear_with(pose, &sweep) {
-                    true_mesh
-                        .evaluate_after_approach(hand, pose, spread, true)
-                        .map(Some)
-                } else {
-                    Ok(None)
-                }
-            }
-            _ => Ok(None),
+            Some(pose) => true_mesh.evaluate_if_feasible(hand, pose, spread, &sweep),
+            None => Ok(None),
         })
         .collect::<Result<_, EnvError>>()?;
     let n_points = poses.len() / n_orientations;

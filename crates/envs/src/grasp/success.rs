@@ -545,7 +545,7 @@ impl TrueMesh {
     /// Whether the closing and approach directions of `pose` pass the axis test against some
     /// segment of the grip polylines: when they pass against none, the grasp fails whatever
     /// it touches (the axis is always taken on one of those segments).
-    pub(crate) fn axes_can_pass(&self, pose: &Isometry3<f64>) -> bool {
+    fn axes_can_pass(&self, pose: &Isometry3<f64>) -> bool {
         let tol = self.params.axis_tolerance();
         let (y, z) = (pose * Vector3::y(), pose * Vector3::z());
         // |angle − 90°| ≤ τ ⟺ |d · a| ≤ sin τ for unit d, a.
@@ -559,8 +559,27 @@ impl TrueMesh {
         })
     }
 
+    /// The outcome of the grasp at `pose` where it can succeed, `None` where it provably
+    /// cannot: a handleless object, no grip segment passing the axis test, or a colliding
+    /// approach (`sweep` from [`TrueMesh::sweep_points`]). The expert's short cut, kept beside
+    /// the criteria it must agree with.
+    pub(crate) fn evaluate_if_feasible(
+        &self,
+        hand: &BarrettHand,
+        pose: &Isometry3<f64>,
+        spread: f64,
+        sweep: &[Point3<f64>],
+    ) -> Result<Option<GraspOutcome>, EnvError> {
+        if !(self.has_handle() && self.axes_can_pass(pose) && self.approach_clear_with(pose, sweep))
+        {
+            return Ok(None);
+        }
+        self.evaluate_after_approach(hand, pose, spread, true)
+            .map(Some)
+    }
+
     /// [`TrueMesh::evaluate`] with the approach test's result given.
-    pub(crate) fn evaluate_after_approach(
+    fn evaluate_after_approach(
         &self,
         hand: &BarrettHand,
         pose: &Isometry3<f64>,
