@@ -580,9 +580,6 @@ pub enum GraspState {
     Done,
 }
 
-/// The approach pose of a `(p, o)` pair and the closing there.
-type PoseAndClosing = (Option<Isometry3<f64>>, Option<Closing>);
-
 /// Everything the learners need about one view: approach poses, closings, features, graphs.
 /// Built by [`GraspMdp::build`]; see the module documentation for the indexing.
 #[derive(Debug, Clone, PartialEq)]
@@ -611,13 +608,16 @@ impl GraspMdp {
         let n_o = orientations.len();
         let hand = params.hand();
         let spread = params.spread();
-        let per_point: Vec<Vec<PoseAndClosing>> = view
-            .points()
-            .par_iter()
-            .zip(view.normals())
-            .map_init(
-                || (ApproachScratch::default(), vec![None; n_o]),
-                |(scratch, poses), (p, n)| {
+        // Written in place, one chunk of O pairs per point.
+        let mut poses = vec![None; n_points * n_o];
+        let mut closings = vec![None; n_points * n_o];
+        poses
+            .par_chunks_mut(n_o)
+            .zip(closings.par_chunks_mut(n_o))
+            .zip(view.points().par_iter().zip(view.normals()))
+            .try_for_each_init(
+                ApproachScratch::default,
+                |scratch, ((poses, closings), (p, n))| {
                     params.approach.poses(
                         cloud.coordinates(),
                         p,
@@ -626,20 +626,14 @@ impl GraspMdp {
                         scratch,
                         poses,
                     )?;
-                    poses
-                        .iter()
-                        .map(|pose| {
-                            let closing = match pose {
-                                Some(pose) => Some(hand.close(&cloud, pose, spread)?),
-                                None => None,
-                            };
-                            Ok((*pose, closing))
-                        })
-                        .collect::<Result<Vec<_>, EnvError>>()
+                    for (pose, closing) in poses.iter().zip(closings.iter_mut()) {
+                        if let Some(pose) = pose {
+                            *closing = Some(hand.close(&cloud, pose, spread)?);
+                        }
+                    }
+                    Ok::<(), EnvError>(())
                 },
-            )
-            .collect::<Result<_, EnvError>>()?;
-        let (poses, closings): (Vec<_>, Vec<_>) = per_point.into_iter().flatten().unzip();
+            )?;
         let radius = params.cloud().descriptor_radius();
         let r1 = view
             .descriptors()
