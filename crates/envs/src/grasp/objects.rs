@@ -113,10 +113,10 @@ pub fn load_object(sidecar: impl AsRef<Path>) -> Result<GraspObject, EnvError> {
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase);
-    let raw = match ext.as_deref() {
-        Some("obj") => parse_obj(&read_text(&mesh_path)?, &mesh_name)?,
-        Some("stl") => parse_stl(&read_bytes(&mesh_path)?, &mesh_name)?,
-        Some("ply") => parse_ply(&read_bytes(&mesh_path)?, &mesh_name)?,
+    let format = match ext.as_deref() {
+        Some("obj") => MeshFormat::Obj,
+        Some("stl") => MeshFormat::Stl,
+        Some("ply") => MeshFormat::Ply,
         _ => {
             return Err(at(
                 spec.mesh.span(),
@@ -124,6 +124,7 @@ pub fn load_object(sidecar: impl AsRef<Path>) -> Result<GraspObject, EnvError> {
             ));
         }
     };
+    let raw = parse_raw(&read_bytes(&mesh_path)?, format, &mesh_name)?;
 
     let mut handle = vec![false; raw.triangles.len()];
     match (&spec.handle_groups, &spec.handle_faces) {
@@ -191,11 +192,7 @@ pub fn load_object(sidecar: impl AsRef<Path>) -> Result<GraspObject, EnvError> {
     }
 
     let vertices = raw.vertices.into_iter().map(to_frame).collect();
-    let mesh = Mesh::new(vertices, raw.triangles).map_err(|e| EnvError::Parse {
-        file: mesh_name.clone(),
-        line: None,
-        expected: format!("a valid triangle mesh ({e})"),
-    })?;
+    let mesh = valid_mesh(vertices, raw.triangles, &mesh_name)?;
     GraspObject::new(spec.name.into_inner(), mesh, handle, grip).map_err(|e| EnvError::Parse {
         file: side_name.clone(),
         line: None,
@@ -221,7 +218,14 @@ pub enum MeshFormat {
 /// Errors: [`EnvError::Parse`] naming `file` (and the line, for text formats) for malformed
 /// input, text that is not UTF-8 (OBJ), or a mesh that fails [`Mesh::new`].
 pub fn parse_mesh(bytes: &[u8], format: MeshFormat, file: &str) -> Result<Mesh, EnvError> {
-    let raw = match format {
+    let raw = parse_raw(bytes, format, file)?;
+    let vertices = raw.vertices.into_iter().map(Point3::from).collect();
+    valid_mesh(vertices, raw.triangles, file)
+}
+
+/// The raw mesh of a file's bytes in `format` (OBJ decoded as UTF-8 first).
+fn parse_raw(bytes: &[u8], format: MeshFormat, file: &str) -> Result<RawMesh, EnvError> {
+    Ok(match format {
         MeshFormat::Obj => {
             let text = std::str::from_utf8(bytes).map_err(|e| EnvError::Parse {
                 file: file.to_string(),
@@ -232,9 +236,16 @@ pub fn parse_mesh(bytes: &[u8], format: MeshFormat, file: &str) -> Result<Mesh, 
         }
         MeshFormat::Stl => parse_stl(bytes, file)?,
         MeshFormat::Ply => parse_ply(bytes, file)?,
-    };
-    let vertices = raw.vertices.into_iter().map(Point3::from).collect();
-    Mesh::new(vertices, raw.triangles).map_err(|e| EnvError::Parse {
+    })
+}
+
+/// [`Mesh::new`], its errors reported as a parse error of `file`.
+fn valid_mesh(
+    vertices: Vec<Point3<f64>>,
+    triangles: Vec<[u32; 3]>,
+    file: &str,
+) -> Result<Mesh, EnvError> {
+    Mesh::new(vertices, triangles).map_err(|e| EnvError::Parse {
         file: file.to_string(),
         line: None,
         expected: format!("a valid triangle mesh ({e})"),
