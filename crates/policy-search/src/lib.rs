@@ -1,0 +1,27 @@
+//! Markov field policies learned by forward reinforcement learning (Boularias, Kroemer &
+//! Peters, "Algorithms for Learning Markov Field Policies", §3; DESIGN.md §2–§3).
+//!
+//! A Markov field policy is a distribution over policies that prefers those agreeing with a
+//! state-similarity graph. Its pieces:
+//!
+//! - the dual of the Bellman-error constraint and its proximal update ([`dual_step`], §3.3);
+//! - the observer of a search ([`EpisodeRecord`], [`SearchObserver`]) and the continuous task
+//!   interface shared by every method ([`ContinuousTask`], [`Rollout`], [`ContinuousSearch`]).
+
+mod dual;
+mod error;
+mod observer;
+mod task;
+
+pub use dual::{dual_step, soft_threshold};
+pub use error::SearchError;
+pub use observer::{EpisodeRecord, FnObserver, SearchObserver};
+pub use task::{ContinuousSearch, ContinuousTask, Rollout};
+// mrf_policy re-exports
+// reps re-exports
+// tabular re-exports
+// mh re-exports
+// continuous re-exports
+// cartpole_task re-exports
+// baselines re-exports
+// trials re-exports
