@@ -21,6 +21,8 @@ pub use task::{ContinuousSearch, ContinuousTask, Rollout};
 // reps re-exports
 // tabular re-exports
 // mh re-exports
+mod mh;
+pub use mh::{MetropolisHastings, MhChain, MhParams, ValidMhParams};
 // continuous re-exports
 // cartpole_task re-exports
 // baselines re-exports

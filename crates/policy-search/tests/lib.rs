@@ -1,1 +1,2 @@
 //! Integration tests of `policy-search`.
+mod mh;
