@@ -18,6 +18,8 @@ pub use error::SearchError;
 pub use observer::{EpisodeRecord, FnObserver, SearchObserver};
 pub use task::{ContinuousSearch, ContinuousTask, Rollout};
 // mrf_policy re-exports
+mod mrf_policy;
+pub use mrf_policy::{ActionTransitions, MrfPolicy, MrfPolicyInputs};
 // reps re-exports
 // tabular re-exports
 // mh re-exports
@@ -26,4 +28,11 @@ pub use mh::{MetropolisHastings, MhChain, MhParams, ValidMhParams};
 // continuous re-exports
 // cartpole_task re-exports
 // baselines re-exports
+mod baselines;
+pub use baselines::{Cem, CemParams, Power, PowerParams, ValidCemParams, ValidPowerParams};
 // trials re-exports
+mod trials;
+pub use trials::{
+    LearningCurve, MeanStderr, ReachSummary, moving_average, reward_per_step_series, run_parallel,
+    run_trials,
+};

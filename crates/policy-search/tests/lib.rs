@@ -1,2 +1,6 @@
 //! Integration tests of `policy-search`.
 mod mh;
+mod baselines;
+mod trials;
+
+mod mrf_policy;
