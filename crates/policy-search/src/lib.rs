@@ -26,6 +26,10 @@ pub use mrf_policy::{ActionTransitions, MrfPolicy, MrfPolicyInputs};
 mod mh;
 pub use mh::{MetropolisHastings, MhChain, MhParams, ValidMhParams};
 // continuous re-exports
+mod continuous;
+pub use continuous::{
+    Dictionary, DictionaryFit, EpisodicMrfSearch, MrfSearchParams, ValidMrfSearchParams,
+};
 // cartpole_task re-exports
 // baselines re-exports
 mod baselines;

@@ -1,4 +1,5 @@
 //! Integration tests of `policy-search`.
+mod continuous;
 mod mh;
 mod baselines;
 mod trials;

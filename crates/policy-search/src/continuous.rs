@@ -1,0 +1,1021 @@
+//! Algorithm 1 for continuous policies (paper §3.4, Figure 1): episodic policy search with the
+//! MRF prior of Eq. 2, in the dictionary reading of DESIGN.md §3 ("Continuous policies").
+//!
+//! # The distribution over Θ
+//!
+//! The policy is one stationary parametric controller `u = π_Θ(s)` used at every step, so the
+//! MRF of Eq. 2 is a distribution over the parameters Θ. States of a continuous task never
+//! recur, so the Lagrange multipliers λ and the value weights w live on a fixed **dictionary**
+//! of `m` representative states `c_1, …, c_m` ([`Dictionary`]) and the value extends to any
+//! state through the kernel, `V_Θ(s) = Σ_j K((s, π_Θ(s)), (c_j, π_Θ(c_j))) w_j`. For a
+//! candidate Θ, with `a_i = π_Θ(c_i)`,
+//!
+//! ```text
+//! log P(Θ) = (1/τ) [ (1/m) Σ_i Q̂(c_i, a_i) + (1/m) Σ_i λ_i f_i(Θ) ] + const,       (Eq. 2)
+//! f(Θ) = K_Θ w − γ T̂_Θ K′_Θ w,
+//! ```
+//!
+//! where `(K_Θ)_ij = K((c_i, a_i), (c_j, a_j))` (the task's kernel), `T̂_Θ` row i averages the
+//! logged transitions assigned to `c_i` (nearest centre in the task's `state_scale`) whose
+//! logged action lies within the task's `action_width` of `a_i` ("kept" transitions; DESIGN.md
+//! §3), and `(K′_Θ w)(s′) = V_Θ(s′)` is the value of a successor (0 for a terminal one: no
+//! bootstrap). A centre without kept transitions has no estimable constraint at `a_i`: its
+//! λ-term is 0. The sums are **means** over the `m` centres, not the paper's sums: then the
+//! bracket is an average Q-value, in reward units whatever `m`, and τ is a temperature on the
+//! reward scale (τ = 0.1 means that a policy whose average Q̂ is 0.1 higher is `e` times more
+//! likely). `Q̂` is LSTD-Q's estimate for the executed policy, so the Q-term scores a one-step
+//! policy improvement evaluated on the dictionary.
+//!
+//! # One episode k (Algorithm 1)
+//!
+//! 1. **Sample** Θ by Metropolis–Hastings ([`crate::MetropolisHastings`]) with λ, w and Q̂
+//!    fixed, from the current Θ (the last executed one): `mh_adaptation_steps` steps that
+//!    adapt the global proposal scale, then `mh_steps` steps at a frozen scale; the candidate is
+//!    the chain's last state. The adapted scale carries over to the next chain and episode.
+//! 2. **Discard** a candidate whose own minimum regularised Bellman error per transition
+//!    exceeds ε (below), and continue the chain from it for another candidate, up to
+//!    `max_candidates`. When every candidate is discarded, the **least bad** (smallest error)
+//!    is executed and the episode records `kept_least_bad`: the trial must go on, and the least
+//!    bad candidate is the one closest to satisfying the constraint. A candidate with no
+//!    kept transition at all (every centre's action far from the data) has no estimable error
+//!    and passes.
+//! 3. **Execute** one episode, `task.rollout(Θ, episode_seed(seed, k))`.
+//! 4. **LSTD-Q** (ridge, `rl_core::lstd`) over `task.q_features` on the transitions of the last
+//!    `window` episodes, evaluating the executed policy: next features `φ(s′, π_Θ(s′))`,
+//!    terminal transitions not bootstrapped, discount γ.
+//! 5. **Dual step** (§3.3, [`crate::dual_step`]): with w the Bellman-fit weights of the executed
+//!    policy on the new data, `λ ← S_{η_k ε}(λ − η_k (f̂ − R̂))`, where `f̂ − R̂` is the fit's
+//!    residual at the centres with kept transitions (`R̂_i` the mean reward of c_i's kept
+//!    transitions) and 0 elsewhere (no constraint), and `η_k = η₀ / (k + 1)^κ` (`lambda_step`,
+//!    `lambda_decay`). Then w ← those weights for the next episode's score.
+//! 6. **Cool**: `τ ← max(cooling · τ, ε_τ)`. One temperature for the whole policy (§3.4: the
+//!    policy is stationary, there is no per-step distribution).
+//!
+//! Episode 0 has no data, hence no score: it executes the task's initial parameters Θ₀.
+//!
+//! # The Bellman-error test (step 2)
+//!
+//! For a candidate Θ, with `A` the centres with kept transitions, `B = (K_Θ − γ T̂_Θ K′_Θ)[A, :]`
+//! and `R̂ = R̂[A]`, the regularised L2 Bellman fit with the RKHS penalty (DESIGN.md §3, "a
+//! pitfall in the Bellman error") is the closed form
+//!
+//! ```text
+//! w = argmin ‖B w − R̂‖² + ρ wᵀ G w   ⇔   (BᵀB + ρG) w = BᵀR̂,   G = K_Θ,
+//! ```
+//!
+//! and the error compared with ε is the mean absolute residual `(1/|A|) Σ_{i∈A} |(Bw − R̂)_i|`,
+//! in reward units per transition (each row is an average of transitions). This is
+//! `rl_core::dictionary_bellman_error` with the rows restricted to `A`; it is solved here
+//! because rl-core's version requires at least as many rows as centres (`|A| < m` is common)
+//! and a positive semi-definite Gram, which a threshold kernel's `K_Θ` need not be. When
+//! `BᵀB + ρG` is not positive definite (an indefinite G), the penalty is shifted to
+//! `ρ wᵀ(G + σI)w` with the smallest σ in `σ₀·10ᵏ` (`σ₀ = 10⁻⁸` times the mean diagonal) for
+//! which the Cholesky factorisation succeeds: the fit is then the unique minimiser of a
+//! strictly convex objective, and equal to the RKHS closed form whenever that one exists.
+//!
+//! # The dictionary
+//!
+//! The `m` centres are chosen by farthest-point sampling (Gonzalez 1985) over the states of the
+//! data window, in coordinates divided by the task's `state_scale`, starting from the oldest
+//! logged state: deterministic, and it covers the visited region evenly, which a threshold
+//! kernel needs (k-means would put centres where the data are dense, i.e. near the start
+//! state). It is built after episode 0 and refreshed every `refresh_every` episodes, because
+//! improving policies visit new states (a swing-up reaches the top only later); on a refresh
+//! each new centre takes the λ of its nearest old centre. Fewer than `m` distinct states give
+//! fewer centres.
+//!
+//! # Cost
+//!
+//! A score evaluation costs `m` policy evaluations and Q-feature rows, plus, only for centres
+//! with `λ_i ≠ 0` (soft thresholding keeps λ sparse), `m` kernel values for `(K_Θ w)_i` and `m`
+//! per kept non-terminal transition; no allocation. A Bellman fit is `O(|A| m² + m³/3)`.
+//! Everything runs sequentially (faer with `Par::Seq`), so a trial is bit-reproducible
+//! whatever the thread count.
+
+use std::collections::VecDeque;
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::{
+    LltRegularization, cholesky_in_place, cholesky_in_place_scratch,
+};
+use faer::linalg::cholesky::llt::solve::solve_in_place_with_conj;
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Conj, Mat, Par};
+use rand::SeedableRng;
+use rand::rngs::ChaCha8Rng;
+use rl_core::{LstdParams, ValidLstdParams, episode_seed, lstd};
+
+use crate::dual::dual_step;
+use crate::error::SearchError;
+use crate::mh::{MetropolisHastings, MhParams};
+use crate::observer::{EpisodeRecord, SearchObserver};
+use crate::task::{ContinuousSearch, ContinuousTask, Rollout};
+
+/// Unchecked hyper-parameters of [`EpisodicMrfSearch`]; [`MrfSearchParams::check`] validates
+/// them. The fields are public; the defaults are the cart-pole tuning (see the crate's notes).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MrfSearchParams {
+    /// Initial temperature τ₀ > 0 (reward units, see the module docs).
+    pub tau0: f64,
+    /// Cooling factor per episode, in (0, 1].
+    pub cooling: f64,
+    /// Final temperature ε_τ, in (0, τ₀].
+    pub tau_min: f64,
+    /// Bellman-error threshold ε per transition (reward units), > 0.
+    pub eps: f64,
+    /// Discount γ ∈ [0, 1) of LSTD-Q and of the Bellman error.
+    pub gamma: f64,
+    /// Dual step size η₀ > 0.
+    pub lambda_step: f64,
+    /// Dual step decay κ ≥ 0: `η_k = η₀ / (k + 1)^κ`.
+    pub lambda_decay: f64,
+    /// RKHS penalty ρ > 0 of the Bellman fit.
+    pub rho: f64,
+    /// Dictionary size m ≥ 1.
+    pub dictionary_size: usize,
+    /// Episodes between dictionary refreshes, ≥ 1.
+    pub refresh_every: usize,
+    /// Data window in episodes, ≥ 1.
+    pub window: usize,
+    /// Metropolis–Hastings sampling steps per candidate.
+    pub mh_steps: usize,
+    /// Metropolis–Hastings adaptation steps per candidate (before the sampling steps).
+    pub mh_adaptation_steps: usize,
+    /// Target acceptance rate of the adaptation.
+    pub target_acceptance: f64,
+    /// Initial global proposal scale (times the task's `param_scale`).
+    pub initial_scale: f64,
+    /// Most candidates drawn per episode (≥ 1).
+    pub max_candidates: usize,
+    /// Ridge of LSTD-Q, ≥ 0.
+    pub lstd_ridge: f64,
+    /// `λ = 0` throughout and no discard test: sampling by estimated values alone.
+    pub values_only: bool,
+}
+
+impl Default for MrfSearchParams {
+    fn default() -> Self {
+        MrfSearchParams {
+            tau0: 0.5,
+            cooling: 0.97,
+            tau_min: 0.02,
+            eps: 0.1,
+            gamma: 0.95,
+            lambda_step: 1.0,
+            lambda_decay: 0.5,
+            rho: 0.1,
+            dictionary_size: 100,
+            refresh_every: 10,
+            window: 20,
+            mh_steps: 20,
+            mh_adaptation_steps: 10,
+            target_acceptance: 0.3,
+            initial_scale: 1.0,
+            max_candidates: 5,
+            lstd_ridge: 1e-3,
+            values_only: false,
+        }
+    }
+}
+
+impl MrfSearchParams {
+    /// The defaults (see [`MrfSearchParams`]).
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The same with ε set.
+    pub fn eps(mut self, eps: f64) -> Self {
+        self.eps = eps;
+        self
+    }
+
+    /// The λ = 0 comparison of the paper: λ pinned to 0, no discard test.
+    pub fn values_only(mut self) -> Self {
+        self.values_only = true;
+        self
+    }
+
+    /// Checks every field's domain (see the field docs).
+    pub fn check(&self) -> Result<ValidMrfSearchParams, SearchError> {
+        let positive = |name: &'static str, v: f64| {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(SearchError::param(name, v, "must be finite and > 0"))
+            }
+        };
+        positive("tau0", self.tau0)?;
+        if !(self.cooling > 0.0 && self.cooling <= 1.0) {
+            return Err(SearchError::param(
+                "cooling",
+                self.cooling,
+                "must lie in (0, 1]",
+            ));
+        }
+        if !(self.tau_min > 0.0 && self.tau_min <= self.tau0) {
+            return Err(SearchError::param(
+                "tau_min",
+                self.tau_min,
+                "must lie in (0, tau0]",
+            ));
+        }
+        positive("eps", self.eps)?;
+        if !(self.gamma >= 0.0 && self.gamma < 1.0) {
+            return Err(SearchError::param(
+                "gamma",
+                self.gamma,
+                "must lie in [0, 1)",
+            ));
+        }
+        positive("lambda_step", self.lambda_step)?;
+        if !(self.lambda_decay >= 0.0 && self.lambda_decay.is_finite()) {
+            return Err(SearchError::param(
+                "lambda_decay",
+                self.lambda_decay,
+                "must be finite and ≥ 0",
+            ));
+        }
+        positive("rho", self.rho)?;
+        for (name, v) in [
+            ("dictionary_size", self.dictionary_size),
+            ("refresh_every", self.refresh_every),
+            ("window", self.window),
+            ("max_candidates", self.max_candidates),
+        ] {
+            if v == 0 {
+                return Err(SearchError::param(name, v, "must be ≥ 1"));
+            }
+        }
+        if !(self.lstd_ridge >= 0.0 && self.lstd_ridge.is_finite()) {
+            return Err(SearchError::param(
+                "lstd_ridge",
+                self.lstd_ridge,
+                "must be finite and ≥ 0",
+            ));
+        }
+        let mh = MhParams::new()
+            .steps(self.mh_steps)
+            .adaptation_steps(self.mh_adaptation_steps)
+            .target_acceptance(self.target_acceptance)
+            .initial_scale(self.initial_scale)
+            .check()?;
+        let lstd = LstdParams::new(self.gamma).ridge(self.lstd_ridge).check()?;
+        Ok(ValidMrfSearchParams {
+            params: self.clone(),
+            mh: mh.get().clone(),
+            lstd,
+        })
+    }
+}
+
+/// Checked hyper-parameters of [`EpisodicMrfSearch`] (from [`MrfSearchParams::check`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidMrfSearchParams {
+    params: MrfSearchParams,
+    mh: MhParams,
+    lstd: ValidLstdParams,
+}
+
+impl ValidMrfSearchParams {
+    /// The checked values.
+    pub fn get(&self) -> &MrfSearchParams {
+        &self.params
+    }
+}
+
+/// Algorithm 1 of the paper for a [`ContinuousTask`] (module docs), or its λ = 0 comparison.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodicMrfSearch {
+    params: ValidMrfSearchParams,
+}
+
+impl EpisodicMrfSearch {
+    /// The search with checked parameters.
+    pub fn new(params: ValidMrfSearchParams) -> Self {
+        EpisodicMrfSearch { params }
+    }
+
+    /// Its parameters.
+    pub fn params(&self) -> &ValidMrfSearchParams {
+        &self.params
+    }
+}
+
+/// `ε` written compactly for names: `0.05 → "0.05"`, `0.1 → "0.1"`, `1 → "1"`.
+fn compact(x: f64) -> String {
+    let s = format!("{x}");
+    if s.len() <= 8 { s } else { format!("{x:.3e}") }
+}
+
+impl ContinuousSearch for EpisodicMrfSearch {
+    fn name(&self) -> String {
+        let p = self.params.get();
+        if p.values_only {
+            "values-only".into()
+        } else {
+            format!("mrf-eps-{}", compact(p.eps))
+        }
+    }
+
+    fn run_trial(
+        &self,
+        task: &dyn ContinuousTask,
+        episodes: usize,
+        seed: u64,
+        observer: &mut dyn SearchObserver,
+    ) -> Result<Vec<EpisodeRecord>, SearchError> {
+        let p = &self.params.params;
+        let d = task.param_dim();
+        let mut theta = task.initial_params();
+        if theta.len() != d {
+            return Err(SearchError::len("initial parameters", d, theta.len()));
+        }
+        let mh = MetropolisHastings::new(
+            self.params
+                .mh
+                .check()
+                .expect("checked with the search params"),
+            task.param_scale(),
+        )?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut scale = p.initial_scale;
+        let mut tau = p.tau0;
+        let mut window: VecDeque<Rollout> = VecDeque::with_capacity(p.window + 1);
+        let mut dict: Option<Dictionary> = None;
+        let mut lambda: Vec<f64> = Vec::new();
+        let mut w: Vec<f64> = Vec::new();
+        let mut wq = vec![0.0; task.q_dim()];
+        let mut records = Vec::with_capacity(episodes);
+        let mut scratch = Scratch::default();
+        for k in 0..episodes {
+            let (mut candidates, mut discarded, mut kept_least_bad) = (1, 0, false);
+            let mut acceptance = None;
+            if let Some(dict) = dict.as_ref() {
+                // Steps 1–2: sample, test, continue the chain.
+                let lambda_active = !p.values_only && lambda.iter().any(|l| *l != 0.0);
+                let (mut accepted, mut proposed) = (0.0, 0usize);
+                let mut start = theta.clone();
+                let mut least_bad: Option<(f64, Vec<f64>)> = None;
+                let mut chosen = None;
+                candidates = 0;
+                for _ in 0..p.max_candidates {
+                    candidates += 1;
+                    let chain = mh.run_from(
+                        &start,
+                        scale,
+                        |th: &[f64]| {
+                            dict.score(
+                                task,
+                                th,
+                                &wq,
+                                lambda_active.then_some((&lambda[..], &w[..])),
+                                p.gamma,
+                                &mut scratch,
+                            ) / tau
+                        },
+                        &mut rng,
+                        |_, _| {},
+                    )?;
+                    scale = chain.scale;
+                    let steps = p.mh_steps + p.mh_adaptation_steps;
+                    accepted += chain.acceptance * steps as f64;
+                    proposed += steps;
+                    if p.values_only {
+                        chosen = Some(chain.last);
+                        break;
+                    }
+                    let error = dict
+                        .bellman_fit(task, &chain.last, p.gamma, p.rho)?
+                        .map_or(0.0, |f| f.per_transition);
+                    if error <= p.eps {
+                        chosen = Some(chain.last);
+                        break;
+                    }
+                    discarded += 1;
+                    if least_bad.as_ref().is_none_or(|(e, _)| error < *e) {
+                        least_bad = Some((error, chain.last.clone()));
+                    }
+                    start = chain.last;
+                }
+                theta = match chosen {
+                    Some(t) => t,
+                    None => {
+                        kept_least_bad = true;
+                        least_bad.expect("at least one candidate").1
+                    }
+                };
+                acceptance = Some(accepted / proposed as f64);
+            }
+            // Step 3: execute.
+            let rollout = task.rollout(&theta, episode_seed(seed, k as u64))?;
+            let mut record = EpisodeRecord::new(
+                k,
+                rollout.ret(),
+                rollout.horizon,
+                rollout.len(),
+                rollout.terminated,
+            );
+            record.tau = Some(tau);
+            record.acceptance = acceptance;
+            record.candidates = candidates;
+            record.discarded = discarded;
+            record.kept_least_bad = kept_least_bad;
+            if window.len() == p.window {
+                window.pop_front();
+            }
+            window.push_back(rollout);
+            // The dictionary: built after episode 0, refreshed every `refresh_every` episodes.
+            let refresh = dict.is_none() || k.is_multiple_of(p.refresh_every);
+            let data = WindowData::from_window(&window, task.obs_dim());
+            if data.len() > 0 {
+                let new_dict = if refresh {
+                    let centres = farthest_points(
+                        &data.states,
+                        task.obs_dim(),
+                        &task.state_scale(),
+                        p.dictionary_size,
+                    );
+                    if let Some(old) = dict.as_ref() {
+                        lambda = remap(
+                            &old.centres,
+                            &lambda,
+                            &centres,
+                            task.obs_dim(),
+                            &task.state_scale(),
+                        );
+                    } else {
+                        lambda = vec![0.0; centres.len() / task.obs_dim()];
+                    }
+                    centres
+                } else {
+                    dict.take().expect("present when not refreshed").centres
+                };
+                let built = Dictionary::new(task, new_dict, data)?;
+                // Step 4: LSTD-Q of the executed policy.
+                wq = built.lstd_q(task, &theta, &self.params.lstd)?;
+                // Step 5: the Bellman fit of the executed policy and the dual step.
+                if !p.values_only {
+                    match built.bellman_fit(task, &theta, p.gamma, p.rho)? {
+                        Some(fit) => {
+                            record.bellman_error = Some(fit.per_transition);
+                            let mut grad = vec![0.0; built.len()];
+                            for (&i, r) in fit.rows.iter().zip(&fit.residual) {
+                                grad[i] = *r;
+                            }
+                            let eta = p.lambda_step / ((k + 1) as f64).powf(p.lambda_decay);
+                            dual_step(&mut lambda, &grad, p.eps, eta)?;
+                            w = fit.weights;
+                        }
+                        None => w = vec![0.0; built.len()],
+                    }
+                    record.lambda_norm = Some(lambda.iter().map(|l| l.abs()).sum());
+                } else {
+                    record.lambda_norm = Some(0.0);
+                }
+                dict = Some(built);
+            }
+            // Step 6: cool.
+            tau = (p.cooling * tau).max(p.tau_min);
+            observer.episode(&record);
+            records.push(record);
+        }
+        Ok(records)
+    }
+}
+
+/// The transitions of the data window, flat.
+#[derive(Debug, Clone, Default, PartialEq)]
+struct WindowData {
+    obs_dim: usize,
+    states: Vec<f64>,
+    next_states: Vec<f64>,
+    actions: Vec<f64>,
+    rewards: Vec<f64>,
+    terminal: Vec<bool>,
+}
+
+impl WindowData {
+    fn from_window<'a>(window: impl IntoIterator<Item = &'a Rollout>, obs_dim: usize) -> Self {
+        let mut data = WindowData {
+            obs_dim,
+            ..Default::default()
+        };
+        for r in window {
+            data.states.extend_from_slice(&r.states);
+            data.next_states.extend_from_slice(&r.next_states);
+            data.actions.extend_from_slice(&r.actions);
+            data.rewards.extend_from_slice(&r.rewards);
+            data.terminal.extend((0..r.len()).map(|t| r.is_terminal(t)));
+        }
+        data
+    }
+
+    fn len(&self) -> usize {
+        self.actions.len()
+    }
+
+    fn state(&self, t: usize) -> &[f64] {
+        &self.states[t * self.obs_dim..(t + 1) * self.obs_dim]
+    }
+
+    fn next_state(&self, t: usize) -> &[f64] {
+        &self.next_states[t * self.obs_dim..(t + 1) * self.obs_dim]
+    }
+}
+
+/// Squared distance in scaled coordinates.
+fn dist2(a: &[f64], b: &[f64], inv_scale: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .zip(inv_scale)
+        .map(|((x, y), s)| ((x - y) * s).powi(2))
+        .sum()
+}
+
+fn inverse(scale: &[f64]) -> Vec<f64> {
+    scale
+        .iter()
+        .map(|s| {
+            if *s > 0.0 && s.is_finite() {
+                1.0 / s
+            } else {
+                1.0
+            }
+        })
+        .collect()
+}
+
+/// Farthest-point sampling of up to `m` centres among `states` (row-major, `obs_dim` wide),
+/// from the first state; stops early when every state coincides with a centre.
+fn farthest_points(states: &[f64], obs_dim: usize, scale: &[f64], m: usize) -> Vec<f64> {
+    let inv = inverse(scale);
+    let n = states.len() / obs_dim;
+    let row = |t: usize| &states[t * obs_dim..(t + 1) * obs_dim];
+    let mut centres = Vec::with_capacity(m * obs_dim);
+    let mut nearest = vec![f64::INFINITY; n];
+    let mut next = 0;
+    for _ in 0..m.min(n) {
+        centres.extend_from_slice(row(next));
+        let c = row(next);
+        let (mut far, mut far_d) = (0, -1.0);
+        for (t, d) in nearest.iter_mut().enumerate() {
+            *d = d.min(dist2(row(t), c, &inv));
+            if *d > far_d {
+                far_d = *d;
+                far = t;
+            }
+        }
+        if far_d <= 0.0 {
+            break;
+        }
+        next = far;
+    }
+    centres
+}
+
+/// Each new centre takes the value of its nearest old centre.
+fn remap(old: &[f64], values: &[f64], new: &[f64], obs_dim: usize, scale: &[f64]) -> Vec<f64> {
+    let inv = inverse(scale);
+    new.chunks(obs_dim)
+        .map(|c| {
+            old.chunks(obs_dim)
+                .zip(values)
+                .min_by(|(a, _), (b, _)| dist2(a, c, &inv).total_cmp(&dist2(b, c, &inv)))
+                .map_or(0.0, |(_, v)| *v)
+        })
+        .collect()
+}
+
+/// Reusable buffers of the score (no allocation per evaluation once grown).
+#[derive(Debug, Default)]
+struct Scratch {
+    actions: Vec<f64>,
+    phi: Vec<f64>,
+}
+
+/// A dictionary of representative states with the data window's transitions assigned to
+/// their nearest centre: the support of λ and w in the continuous reading of Eq. 2 (module
+/// docs). Public so that its terms can be inspected and checked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dictionary {
+    centres: Vec<f64>,
+    data: WindowData,
+    /// CSR: the transitions assigned to centre i are `members[offsets[i]..offsets[i + 1]]`.
+    offsets: Vec<usize>,
+    members: Vec<usize>,
+}
+
+/// The regularised Bellman fit of one policy on the dictionary (module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DictionaryFit {
+    /// The weights `w` (one per centre).
+    pub weights: Vec<f64>,
+    /// The centres with kept transitions (the rows `A` of the fit), increasing.
+    pub rows: Vec<usize>,
+    /// The residual `(B w − R̂)_i` for each row of `rows`.
+    pub residual: Vec<f64>,
+    /// `R̂_i`, the mean reward of the kept transitions, for each row of `rows`.
+    pub rewards: Vec<f64>,
+    /// The mean absolute residual: the Bellman error per transition compared with ε.
+    pub per_transition: f64,
+    /// The shift σ added to the Gram in the penalty (0 when the RKHS closed form exists).
+    pub shift: f64,
+}
+
+impl Dictionary {
+    /// A dictionary with the given centres (row-major, `task.obs_dim()` wide) over the logged
+    /// transitions of `rollouts`, each assigned to its nearest centre in the task's
+    /// `state_scale`. Errors: no centre, centres not a whole number of observations, a rollout
+    /// of another observation length.
+    pub fn from_rollouts(
+        task: &dyn ContinuousTask,
+        centres: Vec<f64>,
+        rollouts: &[Rollout],
+    ) -> Result<Dictionary, SearchError> {
+        let obs_dim = task.obs_dim();
+        if let Some(r) = rollouts.iter().find(|r| r.obs_dim != obs_dim) {
+            return Err(SearchError::len(
+                "observation entries in a rollout",
+                obs_dim,
+                r.obs_dim,
+            ));
+        }
+        Dictionary::new(task, centres, WindowData::from_window(rollouts, obs_dim))
+    }
+
+    fn new(
+        task: &dyn ContinuousTask,
+        centres: Vec<f64>,
+        data: WindowData,
+    ) -> Result<Dictionary, SearchError> {
+        let obs_dim = task.obs_dim();
+        if centres.is_empty() || !centres.len().is_multiple_of(obs_dim) {
+            return Err(SearchError::param(
+                "centres",
+                centres.len(),
+                "a dictionary is a non-empty whole number of observations",
+            ));
+        }
+        let inv = inverse(&task.state_scale());
+        let m = centres.len() / obs_dim;
+        let owner: Vec<usize> =
+            (0..data.len())
+                .map(|t| {
+                    let s = data.state(t);
+                    (0..m)
+                        .min_by(|&a, &b| {
+                            dist2(s, &centres[a * obs_dim..(a + 1) * obs_dim], &inv).total_cmp(
+                                &dist2(s, &centres[b * obs_dim..(b + 1) * obs_dim], &inv),
+                            )
+                        })
+                        .expect("m ≥ 1")
+                })
+                .collect();
+        let mut offsets = vec![0; m + 1];
+        for &o in &owner {
+            offsets[o + 1] += 1;
+        }
+        for i in 0..m {
+            offsets[i + 1] += offsets[i];
+        }
+        let mut fill = offsets.clone();
+        let mut members = vec![0; owner.len()];
+        for (t, &o) in owner.iter().enumerate() {
+            members[fill[o]] = t;
+            fill[o] += 1;
+        }
+        Ok(Dictionary {
+            centres,
+            data,
+            offsets,
+            members,
+        })
+    }
+
+    /// Number of centres m.
+    pub fn len(&self) -> usize {
+        self.offsets.len() - 1
+    }
+
+    /// Whether there is no centre (never, for a constructed dictionary).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Centre i.
+    pub fn centre(&self, i: usize) -> &[f64] {
+        let d = self.data.obs_dim;
+        &self.centres[i * d..(i + 1) * d]
+    }
+
+    /// The indices (into the logged transitions, in order) assigned to centre i.
+    pub fn members(&self, i: usize) -> &[usize] {
+        &self.members[self.offsets[i]..self.offsets[i + 1]]
+    }
+
+    fn centre_actions(&self, task: &dyn ContinuousTask, theta: &[f64], out: &mut Vec<f64>) {
+        out.clear();
+        out.extend((0..self.len()).map(|i| task.action(theta, self.centre(i))));
+    }
+
+    /// `V_Θ(s) = Σ_j K((s, π_Θ(s)), (c_j, a_j)) w_j`.
+    fn value(
+        &self,
+        task: &dyn ContinuousTask,
+        theta: &[f64],
+        s: &[f64],
+        actions: &[f64],
+        w: &[f64],
+    ) -> f64 {
+        let a = task.action(theta, s);
+        (0..self.len())
+            .filter(|&j| w[j] != 0.0)
+            .map(|j| task.kernel(s, a, self.centre(j), actions[j]) * w[j])
+            .sum()
+    }
+
+    /// `f_i(Θ) = (K_Θ w)_i − γ (T̂_Θ K′_Θ w)_i` at centre i (`actions` = the centres'
+    /// actions), or `None` where centre i has no kept transition.
+    fn constraint_at(
+        &self,
+        task: &dyn ContinuousTask,
+        theta: &[f64],
+        i: usize,
+        actions: &[f64],
+        w: &[f64],
+        gamma: f64,
+    ) -> Option<f64> {
+        let (c, a) = (self.centre(i), actions[i]);
+        let width = task.action_width();
+        let (mut kept, mut next_value) = (0usize, 0.0);
+        for &t in self.members(i) {
+            if (self.data.actions[t] - a).abs() <= width {
+                kept += 1;
+                if !self.data.terminal[t] {
+                    next_value += self.value(task, theta, self.data.next_state(t), actions, w);
+                }
+            }
+        }
+        if kept == 0 {
+            return None;
+        }
+        let kw: f64 = (0..self.len())
+            .map(|j| task.kernel(c, a, self.centre(j), actions[j]) * w[j])
+            .sum();
+        Some(kw - gamma * next_value / kept as f64)
+    }
+
+    /// `f(Θ) = K_Θ w − γ T̂_Θ K′_Θ w` at every centre (`None` where no transition is kept);
+    /// Errors: `w` not one entry per centre.
+    pub fn constraint(
+        &self,
+        task: &dyn ContinuousTask,
+        theta: &[f64],
+        w: &[f64],
+        gamma: f64,
+    ) -> Result<Vec<Option<f64>>, SearchError> {
+        if w.len() != self.len() {
+            return Err(SearchError::len(
+                "value weights (one per centre)",
+                self.len(),
+                w.len(),
+            ));
+        }
+        let mut actions = Vec::new();
+        self.centre_actions(task, theta, &mut actions);
+        Ok((0..self.len())
+            .map(|i| self.constraint_at(task, theta, i, &actions, w, gamma))
+            .collect())
+    }
+
+    /// The bracket of Eq. 2 (module docs): `mean_i Q̂(c_i, a_i) + mean_i λ_i f_i(Θ)`, with
+    /// `Q̂ = φ·wq`; the λ-term only where `dual = Some((λ, w))`.
+    fn score(
+        &self,
+        task: &dyn ContinuousTask,
+        theta: &[f64],
+        wq: &[f64],
+        dual: Option<(&[f64], &[f64])>,
+        gamma: f64,
+        scratch: &mut Scratch,
+    ) -> f64 {
+        let m = self.len();
+        let q_dim = wq.len();
+        self.centre_actions(task, theta, &mut scratch.actions);
+        scratch.phi.resize(q_dim, 0.0);
+        let mut q = 0.0;
+        for i in 0..m {
+            task.q_features(self.centre(i), scratch.actions[i], &mut scratch.phi);
+            q += scratch.phi.iter().zip(wq).map(|(a, b)| a * b).sum::<f64>();
+        }
+        let mut dual_term = 0.0;
+        if let Some((lambda, w)) = dual {
+            for i in 0..m {
+                if lambda[i] != 0.0
+                    && let Some(f) = self.constraint_at(task, theta, i, &scratch.actions, w, gamma)
+                {
+                    dual_term += lambda[i] * f;
+                }
+            }
+        }
+        (q + dual_term) / m as f64
+    }
+
+    /// The regularised L2 Bellman fit of `π_Θ` on the dictionary (module docs, "the
+    /// Bellman-error test"), or `None` when no centre has a kept transition.
+    pub fn bellman_fit(
+        &self,
+        task: &dyn ContinuousTask,
+        theta: &[f64],
+        gamma: f64,
+        rho: f64,
+    ) -> Result<Option<DictionaryFit>, SearchError> {
+        let m = self.len();
+        let mut actions = Vec::new();
+        self.centre_actions(task, theta, &mut actions);
+        let width = task.action_width();
+        // Rows A, their mean rewards, and the rows of B = K_Θ − γ T̂_Θ K′_Θ.
+        let mut rows = Vec::new();
+        let mut rewards = Vec::new();
+        let mut b_rows: Vec<f64> = Vec::new();
+        let mut next_row = vec![0.0; m];
+        for i in 0..m {
+            let a = actions[i];
+            next_row.iter_mut().for_each(|v| *v = 0.0);
+            let (mut kept, mut reward) = (0usize, 0.0);
+            for &t in self.members(i) {
+                if (self.data.actions[t] - a).abs() > width {
+                    continue;
+                }
+                kept += 1;
+                reward += self.data.rewards[t];
+                if !self.data.terminal[t] {
+                    let s = self.data.next_state(t);
+                    let u = task.action(theta, s);
+                    for (j, v) in next_row.iter_mut().enumerate() {
+                        *v += task.kernel(s, u, self.centre(j), actions[j]);
+                    }
+                }
+            }
+            if kept == 0 {
+                continue;
+            }
+            let c = self.centre(i);
+            let scale = gamma / kept as f64;
+            b_rows.extend(
+                (0..m).map(|j| task.kernel(c, a, self.centre(j), actions[j]) - scale * next_row[j]),
+            );
+            rows.push(i);
+            rewards.push(reward / kept as f64);
+        }
+        if rows.is_empty() {
+            return Ok(None);
+        }
+        let n = rows.len();
+        let b = Mat::from_fn(n, m, |r, j| b_rows[r * m + j]);
+        if let Some((r, j)) = (0..n)
+            .flat_map(|r| (0..m).map(move |j| (r, j)))
+            .find(|&(r, j)| !b[(r, j)].is_finite())
+        {
+            return Err(SearchError::NonFinite {
+                what: "Bellman fit matrix K − γT̂K′",
+                at: format!("centre {}, column {j}", rows[r]),
+                value: b[(r, j)],
+            });
+        }
+        // The Gram K_Θ (symmetrised against rounding of an asymmetric kernel evaluation).
+        let gram = Mat::from_fn(m, m, |i, j| {
+            0.5 * (task.kernel(self.centre(i), actions[i], self.centre(j), actions[j])
+                + task.kernel(self.centre(j), actions[j], self.centre(i), actions[i]))
+        });
+        let mut normal = Mat::<f64>::zeros(m, m);
+        matmul(
+            normal.as_mut(),
+            Accum::Replace,
+            b.transpose(),
+            b.as_ref(),
+            1.0,
+            Par::Seq,
+        );
+        let rhs_r = Mat::from_fn(n, 1, |r, _| rewards[r]);
+        let mut rhs = Mat::<f64>::zeros(m, 1);
+        matmul(
+            rhs.as_mut(),
+            Accum::Replace,
+            b.transpose(),
+            rhs_r.as_ref(),
+            1.0,
+            Par::Seq,
+        );
+        let mean_diag = (0..m)
+            .map(|i| normal[(i, i)] + rho * gram[(i, i)])
+            .sum::<f64>()
+            / m as f64;
+        let mut scratch = MemBuffer::new(cholesky_in_place_scratch::<f64>(
+            m,
+            Par::Seq,
+            Default::default(),
+        ));
+        let mut shift = 0.0;
+        let mut factor = Mat::<f64>::zeros(m, m);
+        for attempt in 0..=24 {
+            factor.copy_from(&normal);
+            for i in 0..m {
+                for j in 0..m {
+                    factor[(i, j)] += rho * gram[(i, j)];
+                }
+                factor[(i, i)] += rho * shift;
+            }
+            let ok = cholesky_in_place(
+                factor.as_mut(),
+                LltRegularization {
+                    dynamic_regularization_delta: 0.0,
+                    dynamic_regularization_epsilon: 0.0,
+                },
+                Par::Seq,
+                MemStack::new(&mut scratch),
+                Default::default(),
+            )
+            .is_ok();
+            if ok {
+                break;
+            }
+            if attempt == 24 {
+                return Err(SearchError::NonFinite {
+                    what: "Bellman fit (no positive-definite shift of the normal equations)",
+                    at: format!("shift {shift}"),
+                    value: mean_diag,
+                });
+            }
+            shift = if shift == 0.0 {
+                1e-8 * mean_diag.max(f64::MIN_POSITIVE) / rho
+            } else {
+                shift * 10.0
+            };
+        }
+        let mut sol = rhs;
+        solve_in_place_with_conj(
+            factor.as_ref(),
+            Conj::No,
+            sol.as_mut(),
+            Par::Seq,
+            MemStack::new(&mut MemBuffer::new(faer::dyn_stack::StackReq::EMPTY)),
+        );
+        let weights: Vec<f64> = (0..m).map(|j| sol[(j, 0)]).collect();
+        let mut bw = Mat::<f64>::zeros(n, 1);
+        matmul(
+            bw.as_mut(),
+            Accum::Replace,
+            b.as_ref(),
+            sol.as_ref(),
+            1.0,
+            Par::Seq,
+        );
+        let residual: Vec<f64> = (0..n).map(|r| bw[(r, 0)] - rewards[r]).collect();
+        let per_transition = residual.iter().map(|r| r.abs()).sum::<f64>() / n as f64;
+        Ok(Some(DictionaryFit {
+            weights,
+            rows,
+            residual,
+            rewards,
+            per_transition,
+            shift,
+        }))
+    }
+
+    /// LSTD-Q of `π_Θ` on the logged transitions (step 4): `φ(s, a)` against
+    /// `φ(s′, π_Θ(s′))`, terminal transitions not bootstrapped.
+    fn lstd_q(
+        &self,
+        task: &dyn ContinuousTask,
+        theta: &[f64],
+        params: &ValidLstdParams,
+    ) -> Result<Vec<f64>, SearchError> {
+        let (n, q) = (self.data.len(), task.q_dim());
+        let mut phi = Mat::<f64>::zeros(n, q);
+        let mut phi_next = Mat::<f64>::zeros(n, q);
+        let mut row = vec![0.0; q];
+        for t in 0..n {
+            task.q_features(self.data.state(t), self.data.actions[t], &mut row);
+            for (j, v) in row.iter().enumerate() {
+                phi[(t, j)] = *v;
+            }
+            if !self.data.terminal[t] {
+                let s = self.data.next_state(t);
+                task.q_features(s, task.action(theta, s), &mut row);
+                for (j, v) in row.iter().enumerate() {
+                    phi_next[(t, j)] = *v;
+                }
+            }
+        }
+        Ok(lstd(
+            phi.as_ref(),
+            phi_next.as_ref(),
+            &self.data.rewards,
+            &self.data.terminal,
+            params,
+        )?
+        .weights)
+    }
+}

@@ -1,0 +1,393 @@
+//! Algorithm 1 for continuous policies on a toy task: a point mass on a line driven to the
+//! origin by a two-parameter linear feedback, with a threshold kernel.
+
+use policy_search::{
+    ContinuousSearch, ContinuousTask, Dictionary, EpisodeRecord, EpisodicMrfSearch,
+    MrfSearchParams, Rollout, SearchError,
+};
+
+/// State `[x, v]`, start `[1, 0]`; `u = clip(θ₀x + θ₁v, ±1)`; `v′ = v + 0.1u`, `x′ = x + 0.1v′`;
+/// reward `max(0, 1 − |x′|/1.5)`; 30 steps; terminated beyond `|x| > 3`.
+struct PointMass;
+
+const DT: f64 = 0.1;
+
+impl ContinuousTask for PointMass {
+    fn name(&self) -> String {
+        "point-mass".into()
+    }
+    fn obs_dim(&self) -> usize {
+        2
+    }
+    fn param_dim(&self) -> usize {
+        2
+    }
+    fn horizon(&self) -> usize {
+        30
+    }
+    fn action_bound(&self) -> f64 {
+        1.0
+    }
+    fn action(&self, theta: &[f64], obs: &[f64]) -> f64 {
+        (theta[0] * obs[0] + theta[1] * obs[1]).clamp(-1.0, 1.0)
+    }
+    fn rollout(&self, theta: &[f64], _seed: u64) -> Result<Rollout, SearchError> {
+        let mut r = Rollout {
+            obs_dim: 2,
+            horizon: 30,
+            ..Default::default()
+        };
+        let mut s = [1.0, 0.0];
+        for _ in 0..30 {
+            let u = self.action(theta, &s);
+            let v = s[1] + DT * u;
+            let next = [s[0] + DT * v, v];
+            r.states.extend_from_slice(&s);
+            r.next_states.extend_from_slice(&next);
+            r.actions.push(u);
+            r.rewards.push((1.0 - next[0].abs() / 1.5).max(0.0));
+            s = next;
+            if s[0].abs() > 3.0 {
+                r.terminated = true;
+                break;
+            }
+        }
+        Ok(r)
+    }
+    fn kernel(&self, s: &[f64], a: f64, s2: &[f64], a2: f64) -> f64 {
+        let near = (s[0] - s2[0]).abs() <= 0.2 && (s[1] - s2[1]).abs() <= 0.2;
+        (near && (a - a2).abs() <= 0.25) as u8 as f64
+    }
+    fn action_width(&self) -> f64 {
+        0.25
+    }
+    fn state_scale(&self) -> Vec<f64> {
+        vec![0.2, 0.2]
+    }
+    fn initial_params(&self) -> Vec<f64> {
+        vec![0.0, 0.0]
+    }
+    fn param_scale(&self) -> Vec<f64> {
+        vec![1.0, 1.0]
+    }
+    fn q_dim(&self) -> usize {
+        10
+    }
+    fn q_features(&self, s: &[f64], a: f64, out: &mut [f64]) {
+        let (x, v) = (s[0], s[1]);
+        out.copy_from_slice(&[1.0, x, v, a, x * x, v * v, a * a, x * v, x * a, v * a]);
+    }
+}
+
+fn small() -> MrfSearchParams {
+    MrfSearchParams {
+        dictionary_size: 30,
+        window: 10,
+        ..MrfSearchParams::new()
+    }
+}
+
+fn run(params: MrfSearchParams, episodes: usize, seed: u64) -> Vec<EpisodeRecord> {
+    let search = EpisodicMrfSearch::new(params.check().unwrap());
+    let mut seen = Vec::new();
+    let records = search
+        .run_trial(&PointMass, episodes, seed, &mut seen)
+        .unwrap();
+    assert_eq!(seen, records, "the observer sees every record");
+    records
+}
+
+#[test]
+fn bad_params_are_errors() {
+    let bad = [
+        MrfSearchParams {
+            tau0: 0.0,
+            ..small()
+        },
+        MrfSearchParams {
+            cooling: 1.5,
+            ..small()
+        },
+        MrfSearchParams {
+            tau_min: 10.0,
+            ..small()
+        },
+        small().eps(0.0),
+        small().eps(f64::NAN),
+        MrfSearchParams {
+            gamma: 1.0,
+            ..small()
+        },
+        MrfSearchParams {
+            rho: 0.0,
+            ..small()
+        },
+        MrfSearchParams {
+            dictionary_size: 0,
+            ..small()
+        },
+        MrfSearchParams {
+            window: 0,
+            ..small()
+        },
+        MrfSearchParams {
+            max_candidates: 0,
+            ..small()
+        },
+        MrfSearchParams {
+            mh_steps: 0,
+            mh_adaptation_steps: 0,
+            ..small()
+        },
+        MrfSearchParams {
+            target_acceptance: 1.0,
+            ..small()
+        },
+        MrfSearchParams {
+            lstd_ridge: -1.0,
+            ..small()
+        },
+        MrfSearchParams {
+            lambda_decay: -0.5,
+            ..small()
+        },
+    ];
+    for p in bad {
+        assert!(p.check().is_err(), "{p:?}");
+    }
+    assert!(small().check().is_ok());
+}
+
+#[test]
+fn names() {
+    let name = |p: MrfSearchParams| EpisodicMrfSearch::new(p.check().unwrap()).name();
+    assert_eq!(name(small().eps(0.05)), "mrf-eps-0.05");
+    assert_eq!(name(small().eps(0.1)), "mrf-eps-0.1");
+    assert_eq!(name(small().eps(1.0)), "mrf-eps-1");
+    assert_eq!(name(small().values_only()), "values-only");
+}
+
+#[test]
+fn same_seed_same_records_whatever_the_thread_count() {
+    let one = run(small(), 25, 9);
+    let again = run(small(), 25, 9);
+    assert_eq!(one, again);
+    let other = run(small(), 25, 10);
+    assert_ne!(one, other, "another seed samples other policies");
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let in_pool = pool.install(|| run(small(), 25, 9));
+        assert_eq!(in_pool, one, "{threads} threads");
+    }
+}
+
+#[test]
+fn records_carry_the_diagnostics() {
+    let records = run(small(), 15, 3);
+    assert_eq!(records.len(), 15);
+    for (k, r) in records.iter().enumerate() {
+        assert_eq!(r.episode, k);
+        assert!(r.candidates >= 1 && r.discarded <= r.candidates);
+        assert!(r.tau.unwrap() > 0.0);
+        assert!(r.lambda_norm.unwrap() >= 0.0);
+        // Episode 0 executes Θ₀ without sampling.
+        assert_eq!(r.acceptance.is_none(), k == 0);
+    }
+    // τ cools geometrically down to ε_τ.
+    let p = small();
+    for w in records.windows(2) {
+        let want = (w[0].tau.unwrap() * p.cooling).max(p.tau_min);
+        assert!((w[1].tau.unwrap() - want).abs() < 1e-12);
+    }
+    // Θ₀ = 0 never moves the mass: the reward of x = 1 is 1/3 for all 30 steps.
+    assert!((records[0].reward_per_step - (1.0 - 1.0 / 1.5)).abs() < 1e-12);
+}
+
+#[test]
+fn values_only_never_discards_and_keeps_lambda_zero() {
+    for r in run(small().values_only(), 30, 4) {
+        assert_eq!(r.discarded, 0);
+        assert_eq!(r.candidates, 1);
+        assert!(!r.kept_least_bad);
+        assert_eq!(r.lambda_norm, Some(0.0));
+        assert_eq!(r.bellman_error, None);
+    }
+}
+
+#[test]
+fn tiny_eps_discards_every_candidate_and_keeps_the_least_bad() {
+    let p = MrfSearchParams {
+        max_candidates: 3,
+        ..small().eps(1e-12)
+    };
+    let records = run(p, 12, 5);
+    let mut least_bad = 0;
+    for r in &records[1..] {
+        assert!(r.bellman_error.unwrap() > 1e-12);
+        if r.kept_least_bad {
+            assert_eq!((r.candidates, r.discarded), (3, 3));
+            least_bad += 1;
+        } else {
+            // Only a candidate without any kept transition (no estimable error) passes.
+            assert_eq!(r.discarded, r.candidates - 1);
+        }
+    }
+    assert!(
+        least_bad >= 8,
+        "{least_bad} of 11 episodes kept the least bad"
+    );
+    // A generous ε keeps the first candidate.
+    for r in &run(small().eps(1e6), 12, 5)[1..] {
+        assert_eq!((r.candidates, r.discarded, r.kept_least_bad), (1, 0, false));
+    }
+}
+
+#[test]
+fn the_search_improves_on_the_toy_task() {
+    for method in [small(), small().values_only()] {
+        let (mut first, mut last) = (0.0, 0.0);
+        for seed in 0..4 {
+            let records = run(method.clone(), 60, seed);
+            let mean = |rs: &[EpisodeRecord]| {
+                rs.iter().map(|r| r.reward_per_step).sum::<f64>() / rs.len() as f64
+            };
+            let (a, b) = (mean(&records[..20]), mean(&records[40..]));
+            assert!(b > a, "seed {seed}: first {a}, last {b}");
+            first += a / 4.0;
+            last += b / 4.0;
+        }
+        assert!(last > first + 0.1, "{method:?}: {first} → {last}");
+    }
+}
+
+/// A dense, independent computation of `f(Θ) = K_Θ w − γ T̂_Θ K′_Θ w` on a tiny dictionary.
+#[test]
+fn the_constraint_matches_a_dense_computation() {
+    let task = PointMass;
+    let rollouts: Vec<Rollout> = [[-2.0, -1.0], [-1.0, -3.0], [0.5, 0.3]]
+        .iter()
+        .map(|th| task.rollout(th, 0).unwrap())
+        .collect();
+    let centres = vec![
+        1.0, 0.0, 0.95, -0.1, 0.8, -0.2, 0.5, -0.3, 0.2, -0.3, 1.05, 0.05,
+    ];
+    let dict = Dictionary::from_rollouts(&task, centres.clone(), &rollouts).unwrap();
+    let m = 6;
+    assert_eq!(dict.len(), m);
+    let theta = [-1.5, -2.0];
+    let w = [0.3, -0.7, 1.1, 0.2, -0.4, 0.9];
+    let gamma = 0.9;
+    let c = |i: usize| &centres[2 * i..2 * i + 2];
+    let a: Vec<f64> = (0..m).map(|i| task.action(&theta, c(i))).collect();
+    // Dense K_Θ (m × m).
+    let k = |i: usize, j: usize| task.kernel(c(i), a[i], c(j), a[j]);
+    // Every logged transition, its nearest centre (scaled distance), T̂ (m × n), K′ (n × m).
+    let mut states = Vec::new();
+    let mut next = Vec::new();
+    let mut actions = Vec::new();
+    let mut terminal = Vec::new();
+    for r in &rollouts {
+        for t in 0..r.len() {
+            states.push([r.state(t)[0], r.state(t)[1]]);
+            next.push([r.next_state(t)[0], r.next_state(t)[1]]);
+            actions.push(r.actions[t]);
+            terminal.push(r.is_terminal(t));
+        }
+    }
+    let n = states.len();
+    let nearest = |s: &[f64; 2]| {
+        (0..m)
+            .min_by(|&x, &y| {
+                let d =
+                    |i: usize| ((s[0] - c(i)[0]) / 0.2).powi(2) + ((s[1] - c(i)[1]) / 0.2).powi(2);
+                d(x).total_cmp(&d(y))
+            })
+            .unwrap()
+    };
+    let mut t_hat = vec![vec![0.0; n]; m];
+    for i in 0..m {
+        let kept: Vec<usize> = (0..n)
+            .filter(|&t| nearest(&states[t]) == i && (actions[t] - a[i]).abs() <= 0.25)
+            .collect();
+        for &t in &kept {
+            t_hat[i][t] = 1.0 / kept.len() as f64;
+        }
+    }
+    let k_next = |t: usize, j: usize| {
+        if terminal[t] {
+            0.0
+        } else {
+            let u = task.action(&theta, &next[t]);
+            task.kernel(&next[t], u, c(j), a[j])
+        }
+    };
+    let f = dict.constraint(&task, &theta, &w, gamma).unwrap();
+    let mut checked = 0;
+    for i in 0..m {
+        let has_kept = t_hat[i].iter().any(|v| *v > 0.0);
+        assert_eq!(f[i].is_some(), has_kept, "centre {i}");
+        if let Some(fi) = f[i] {
+            let kw: f64 = (0..m).map(|j| k(i, j) * w[j]).sum();
+            let tkw: f64 = (0..n)
+                .map(|t| t_hat[i][t] * (0..m).map(|j| k_next(t, j) * w[j]).sum::<f64>())
+                .sum();
+            let want = kw - gamma * tkw;
+            assert!((fi - want).abs() < 1e-12, "centre {i}: {fi} vs {want}");
+            checked += 1;
+        }
+    }
+    assert!(checked >= 3, "only {checked} centres with kept transitions");
+    assert!(dict.constraint(&task, &theta, &w[..5], gamma).is_err());
+}
+
+/// The fit's residual is `B w − R̂` with the dense `B = (K − γT̂K′)[A, :]`, and its weights
+/// satisfy the normal equations `(BᵀB + ρ(G + σI)) w = BᵀR̂`.
+#[test]
+fn the_bellman_fit_solves_its_normal_equations() {
+    let task = PointMass;
+    let rollouts: Vec<Rollout> = [[-2.0, -1.0], [-1.0, -3.0], [0.5, 0.3], [-3.0, -2.5]]
+        .iter()
+        .map(|th| task.rollout(th, 0).unwrap())
+        .collect();
+    let centres: Vec<f64> = (0..8)
+        .flat_map(|i| [1.0 - 0.12 * i as f64, -0.05 * i as f64])
+        .collect();
+    let dict = Dictionary::from_rollouts(&task, centres.clone(), &rollouts).unwrap();
+    let theta = [-2.0, -1.0];
+    let (gamma, rho) = (0.9, 0.1);
+    let fit = dict
+        .bellman_fit(&task, &theta, gamma, rho)
+        .unwrap()
+        .unwrap();
+    let m = dict.len();
+    // f(Θ) at the fitted weights minus R̂ is the fit's residual.
+    let f = dict.constraint(&task, &theta, &fit.weights, gamma).unwrap();
+    let rows: Vec<usize> = (0..m).filter(|&i| f[i].is_some()).collect();
+    assert_eq!(rows, fit.rows);
+    for (r, &i) in fit.rows.iter().enumerate() {
+        assert!((f[i].unwrap() - fit.rewards[r] - fit.residual[r]).abs() < 1e-10);
+    }
+    // Stationarity: Bᵀ r + ρ (G + σI) w = 0, with B's rows recovered from f at unit w.
+    let unit = |j: usize| -> Vec<f64> { (0..m).map(|l| (l == j) as u8 as f64).collect() };
+    let b: Vec<Vec<f64>> = (0..m)
+        .map(|j| {
+            let col = dict.constraint(&task, &theta, &unit(j), gamma).unwrap();
+            fit.rows.iter().map(|&i| col[i].unwrap()).collect()
+        })
+        .collect(); // b[j][r] = B[r, j]
+    let c = |i: usize| &centres[2 * i..2 * i + 2];
+    let a: Vec<f64> = (0..m).map(|i| task.action(&theta, c(i))).collect();
+    for j in 0..m {
+        let btr: f64 = (0..fit.rows.len()).map(|r| b[j][r] * fit.residual[r]).sum();
+        let gw: f64 = (0..m)
+            .map(|l| task.kernel(c(j), a[j], c(l), a[l]) * fit.weights[l])
+            .sum::<f64>()
+            + fit.shift * fit.weights[j];
+        assert!((btr + rho * gw).abs() < 1e-9, "column {j}: {btr} + ρ {gw}");
+    }
+    let mean_abs = fit.residual.iter().map(|r| r.abs()).sum::<f64>() / fit.rows.len() as f64;
+    assert!((fit.per_transition - mean_abs).abs() < 1e-15);
+}
