@@ -35,6 +35,12 @@ pub enum CliError {
     /// An error from the environments (objects, the grasp MDP, pictures).
     #[error(transparent)]
     Env(envs::EnvError),
+    /// An error from policy search (the experiments of `mfp cartpole` and `mfp gridworld`).
+    #[error(transparent)]
+    Search(policy_search::SearchError),
+    /// A figure could not be drawn.
+    #[error(transparent)]
+    Plot(crate::plot::PlotError),
     /// A command-line value outside its domain.
     #[error("invalid argument {name}: {reason}")]
     Invalid {

@@ -7,8 +7,10 @@
 //! ```
 
 pub mod commands;
+pub mod experiment;
 pub mod grasp;
 pub mod instances;
+pub mod plot;
 
 /// The README's code blocks run as doctests, so its library example cannot rot.
 #[doc = include_str!("../../../README.md")]

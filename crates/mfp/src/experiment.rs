@@ -1,0 +1,578 @@
+//! What the experiment drivers (`mfp cartpole`, `mfp gridworld`; DESIGN.md §6) share: running
+//! a method's trials in parallel with a progress bar, the per-method summaries of
+//! `metrics.json`, the learning-curve JSON of `--json`, and the pieces of `report.md` and
+//! `config.toml`.
+//!
+//! # Choices
+//! - **Trials.** Through [`policy_search::run_parallel`]: trial `i` is seeded by
+//!   `rl_core::episode_seed(seed, i)` for every method, so the methods of one run meet the same
+//!   trial seeds (common random numbers) and a run is bit-identical whatever the thread count.
+//! - **Progress.** One bar per method on stderr, counting executed episodes over all trials.
+//!   It is drawn only when stderr is a terminal, with or without `--json` (the JSON goes to
+//!   stdout, which the bar never touches); in tests, pipes and CI logs it is hidden, so logs
+//!   hold no control sequences.
+//! - **Statistics** are [`policy_search::LearningCurve`]'s: the mean over trials of each
+//!   episode's value with its standard error `s/√n`; the *final level* is each trial's mean
+//!   over the last [`FINAL_EPISODES`] episodes (all of them in a shorter run), averaged over
+//!   trials ± standard error; the *AUC* is each trial's mean over all episodes (in the curve's
+//!   units), ± standard error over trials; *episodes to reach* a level uses the trailing mean
+//!   over [`REACH_WINDOW`] episodes (fewer in a shorter run), over the trials that reach it,
+//!   with the trials that never do counted apart. Diagnostics: the *discard rate* is
+//!   `Σ discarded / Σ candidates` over every episode of every trial (Algorithm 1, step 2), the
+//!   *acceptance* the mean Metropolis–Hastings acceptance over the episodes that report one,
+//!   and *kept least bad* the number of episodes in which every candidate failed the test.
+//! - **Comparisons** ([`compare`]): a difference of two independent means `a − b` with
+//!   standard error `√(se_a² + se_b²)`; it counts as a difference when it exceeds
+//!   [`SIGNIFICANCE`] standard errors (about a 95 % two-sided normal interval), and is reported
+//!   as "no clear difference" otherwise. The reports phrase every verdict from these numbers by
+//!   that rule; nothing in them is written in advance.
+
+use std::fmt::Write as _;
+use std::io::IsTerminal as _;
+use std::path::Path;
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use policy_search::{
+    EpisodeRecord, FnObserver, LearningCurve, MeanStderr, ReachSummary, SearchError,
+    SearchObserver, run_parallel,
+};
+use serde_json::{Map, Value, json};
+
+use crate::commands::{CliError, write_atomic};
+
+/// Episodes at the end of the budget whose mean is the final level.
+pub const FINAL_EPISODES: usize = 20;
+/// Window of the trailing mean for "episodes to reach a level".
+pub const REACH_WINDOW: usize = 10;
+/// A difference counts when it exceeds this many standard errors.
+pub const SIGNIFICANCE: f64 = 2.0;
+
+impl From<SearchError> for CliError {
+    fn from(e: SearchError) -> Self {
+        CliError::Search(e)
+    }
+}
+
+/// A method's trials: every executed episode's record, the learning curve of the chosen
+/// per-episode value, and the wall time.
+#[derive(Debug, Clone)]
+pub struct MethodRun {
+    /// The method's name in JSON and reports.
+    pub name: String,
+    /// Per trial, the records of its episodes in order.
+    pub records: Vec<Vec<EpisodeRecord>>,
+    /// Mean ± standard error over trials of the per-episode value.
+    pub curve: LearningCurve,
+    /// Wall-clock seconds of all trials together.
+    pub wall_seconds: f64,
+}
+
+/// A progress bar on stderr counting `total` episodes, drawn only when stderr is a terminal
+/// (module docs).
+pub fn progress_bar(label: &str, total: u64) -> ProgressBar {
+    if !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let style = ProgressStyle::with_template(
+        "{prefix:>18} [{bar:32}] {pos}/{len} episodes {elapsed_precise} (eta {eta})",
+    )
+    .unwrap_or_else(|_| ProgressStyle::default_bar())
+    .progress_chars("=> ");
+    ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr())
+        .with_style(style)
+        .with_prefix(label.to_string())
+}
+
+/// Runs `trials` trials of `episodes` episodes in parallel with a progress bar: trial `i` is
+/// `trial(i, seed_i, observer)` with `seed_i = rl_core::episode_seed(seed, i)` (module docs).
+/// `value` picks the value of the learning curve from each record (the reward per step, the
+/// regret). Errors: a failing trial (the lowest-numbered), a trial with the wrong number of
+/// episodes, a record without the value.
+pub fn run_method<F, V>(
+    name: &str,
+    trials: usize,
+    episodes: usize,
+    seed: u64,
+    value: V,
+    trial: F,
+) -> Result<MethodRun, CliError>
+where
+    F: Fn(usize, u64, &mut dyn SearchObserver) -> Result<Vec<EpisodeRecord>, SearchError> + Sync,
+    V: Fn(&EpisodeRecord) -> Option<f64>,
+{
+    let bar = progress_bar(name, (trials * episodes) as u64);
+    let start = Instant::now();
+    let records = run_parallel(trials, seed, |i, s| {
+        let mut observer = FnObserver(|_: &EpisodeRecord| bar.inc(1));
+        trial(i, s, &mut observer)
+    })?;
+    let wall_seconds = start.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let mut series = Vec::with_capacity(records.len());
+    for (t, rs) in records.iter().enumerate() {
+        if rs.len() != episodes {
+            return Err(SearchError::len("episodes in a trial", episodes, rs.len()).into());
+        }
+        let s: Option<Vec<f64>> = rs.iter().map(&value).collect();
+        series.push(s.ok_or_else(|| CliError::Invalid {
+            name: "method",
+            reason: format!("{name}: trial {t} has an episode without the curve's value"),
+        })?);
+    }
+    Ok(MethodRun {
+        name: name.to_string(),
+        curve: LearningCurve::from_trials(&series)?,
+        records,
+        wall_seconds,
+    })
+}
+
+/// The summaries of one method (module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Summary {
+    /// Mean over the last [`FINAL_EPISODES`] episodes (or all), ± stderr over trials.
+    pub final_level: MeanStderr,
+    /// Episodes averaged for the final level.
+    pub final_episodes: usize,
+    /// Mean over all episodes, ± stderr over trials.
+    pub auc: MeanStderr,
+    /// Episodes to reach each requested level.
+    pub reach: Vec<ReachSummary>,
+    /// `Σ discarded / Σ candidates`, when any candidate was drawn.
+    pub discard_rate: Option<f64>,
+    /// Mean acceptance rate over the episodes that report one.
+    pub acceptance: Option<f64>,
+    /// Episodes in which every candidate failed the Bellman-error test.
+    pub kept_least_bad: usize,
+    /// Wall-clock seconds of the method's trials.
+    pub wall_seconds: f64,
+}
+
+/// Summarises a run, with "episodes to reach" at each of `levels` (module docs).
+pub fn summarise(run: &MethodRun, levels: &[f64]) -> Result<Summary, CliError> {
+    let episodes = run.curve.len();
+    let final_episodes = FINAL_EPISODES.min(episodes);
+    let window = REACH_WINDOW.min(episodes).max(1);
+    let reach = levels
+        .iter()
+        .map(|&l| run.curve.episodes_to_reach(l, window))
+        .collect::<Result<Vec<_>, _>>()?;
+    let all = || run.records.iter().flatten();
+    let candidates: usize = all().map(|r| r.candidates).sum();
+    let discarded: usize = all().map(|r| r.discarded).sum();
+    let acc: Vec<f64> = all().filter_map(|r| r.acceptance).collect();
+    Ok(Summary {
+        final_level: run.curve.final_mean(final_episodes)?,
+        final_episodes,
+        auc: run.curve.auc()?,
+        reach,
+        discard_rate: (candidates > 0).then(|| discarded as f64 / candidates as f64),
+        acceptance: (!acc.is_empty()).then(|| acc.iter().sum::<f64>() / acc.len() as f64),
+        kept_least_bad: all().filter(|r| r.kept_least_bad).count(),
+        wall_seconds: run.wall_seconds,
+    })
+}
+
+/// `{"mean", "stderr", "n"}`.
+pub fn ms_json(m: &MeanStderr) -> Value {
+    json!({"mean": m.mean, "stderr": m.stderr, "n": m.n})
+}
+
+impl Summary {
+    /// The summary as the JSON of `metrics.json`.
+    pub fn to_json(&self) -> Value {
+        let reach: Vec<Value> = self
+            .reach
+            .iter()
+            .map(|r| {
+                json!({
+                    "level": r.level,
+                    "window": r.window,
+                    "episodes": ms_json(&r.reached),
+                    "never": r.never,
+                    "per_trial": r.per_trial,
+                })
+            })
+            .collect();
+        json!({
+            "final": ms_json(&self.final_level),
+            "final_episodes": self.final_episodes,
+            "auc": ms_json(&self.auc),
+            "episodes_to_reach": reach,
+            "discard_rate": self.discard_rate,
+            "acceptance": self.acceptance,
+            "kept_least_bad": self.kept_least_bad,
+            "wall_seconds": self.wall_seconds,
+        })
+    }
+}
+
+/// The `"methods"` object of `--json`: per run `{"episodes", <key>, "stderr"}`, episodes
+/// numbered from 1 (entry k is episode k).
+pub fn curves_json(runs: &[MethodRun], key: &str) -> Value {
+    let mut methods = Map::new();
+    for r in runs {
+        let episodes: Vec<usize> = r.curve.episodes.iter().map(|k| k + 1).collect();
+        methods.insert(
+            r.name.clone(),
+            json!({"episodes": episodes, key: r.curve.mean, "stderr": r.curve.stderr}),
+        );
+    }
+    Value::Object(methods)
+}
+
+/// Whether `a` beats `b`, by the rule of the module docs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Comparison {
+    /// `a − b`.
+    pub diff: f64,
+    /// `√(se_a² + se_b²)`.
+    pub stderr: f64,
+    /// `diff / stderr` (infinite when the standard error is 0 and the difference is not).
+    pub z: f64,
+    /// `+1`: `a` better, `−1`: `b` better, `0`: no clear difference.
+    pub verdict: i8,
+}
+
+/// Compares two independent means; `higher_is_better` says which way is better (module docs).
+pub fn compare(a: &MeanStderr, b: &MeanStderr, higher_is_better: bool) -> Comparison {
+    let diff = a.mean - b.mean;
+    let stderr = a.stderr.hypot(b.stderr);
+    let z = if stderr > 0.0 {
+        diff / stderr
+    } else if diff == 0.0 {
+        0.0
+    } else {
+        diff.signum() * f64::INFINITY
+    };
+    let sign = if higher_is_better { 1.0 } else { -1.0 };
+    let verdict = if sign * z > SIGNIFICANCE {
+        1
+    } else if sign * z < -SIGNIFICANCE {
+        -1
+    } else {
+        0
+    };
+    Comparison {
+        diff,
+        stderr,
+        z,
+        verdict,
+    }
+}
+
+/// `mean ± stderr` with `d` decimals.
+pub fn fmt_ms(m: &MeanStderr, d: usize) -> String {
+    format!("{:.d$} ± {:.d$}", m.mean, m.stderr)
+}
+
+/// "Episodes to reach": `mean ± stderr (never k/n)`, or `never (n/n)`.
+pub fn fmt_reach(r: &ReachSummary) -> String {
+    let n = r.per_trial.len();
+    if r.reached.n == 0 {
+        format!("never ({n}/{n})")
+    } else if r.never == 0 {
+        fmt_ms(&r.reached, 1)
+    } else {
+        format!("{} (never {}/{n})", fmt_ms(&r.reached, 1), r.never)
+    }
+}
+
+/// A Markdown table.
+pub fn markdown_table(headers: &[&str], rows: &[Vec<String>]) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "| {} |", headers.join(" | "));
+    let _ = writeln!(
+        out,
+        "|{}|",
+        headers.iter().map(|_| "---").collect::<Vec<_>>().join("|")
+    );
+    for row in rows {
+        let _ = writeln!(out, "| {} |", row.join(" | "));
+    }
+    out
+}
+
+/// The command line of this process, shell-quoted where needed, for the reports.
+pub fn command_line() -> String {
+    std::env::args()
+        .enumerate()
+        .map(|(i, a)| {
+            let a = if i == 0 {
+                Path::new(&a)
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or(a)
+            } else {
+                a
+            };
+            if !a.is_empty()
+                && a.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-_./=,:+".contains(c))
+            {
+                a
+            } else {
+                format!("'{}'", a.replace('\'', r"'\''"))
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// The versions that identify the code without git: the `mfp` crate's version (shared by the
+/// workspace) and the minimum Rust version it builds with.
+pub fn versions() -> Value {
+    json!({
+        "mfp": env!("CARGO_PKG_VERSION"),
+        "rust_version": env!("CARGO_PKG_RUST_VERSION"),
+    })
+}
+
+/// A value of `config.toml`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TomlValue {
+    /// An integer.
+    Int(u64),
+    /// A float (written with enough digits to read back exactly).
+    Float(f64),
+    /// A string.
+    Str(String),
+    /// A boolean.
+    Bool(bool),
+    /// An array of floats.
+    Floats(Vec<f64>),
+    /// An array of strings.
+    Strs(Vec<String>),
+}
+
+fn toml_float(v: f64) -> String {
+    if v.is_nan() {
+        "nan".into()
+    } else if v.is_infinite() {
+        if v > 0.0 { "inf" } else { "-inf" }.into()
+    } else {
+        // `{:?}` is the shortest representation that reads back exactly, with a `.0` on
+        // integral values (TOML needs it to read a float).
+        format!("{v:?}")
+    }
+}
+
+fn toml_str(s: &str) -> String {
+    let mut out = String::from("\"");
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            '\n' => out.push_str("\\n"),
+            c if c.is_control() => {
+                let _ = write!(out, "\\u{:04X}", c as u32);
+            }
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}
+
+impl TomlValue {
+    fn render(&self) -> String {
+        match self {
+            TomlValue::Int(v) => v.to_string(),
+            TomlValue::Float(v) => toml_float(*v),
+            TomlValue::Str(s) => toml_str(s),
+            TomlValue::Bool(b) => b.to_string(),
+            TomlValue::Floats(v) => format!(
+                "[{}]",
+                v.iter()
+                    .map(|x| toml_float(*x))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            TomlValue::Strs(v) => format!(
+                "[{}]",
+                v.iter().map(|s| toml_str(s)).collect::<Vec<_>>().join(", ")
+            ),
+        }
+    }
+}
+
+/// A TOML document of `[section]` tables of `key = value` lines (keys are bare words).
+pub fn toml_document(header: &str, sections: &[(&str, Vec<(&str, TomlValue)>)]) -> String {
+    let mut out = String::new();
+    for line in header.lines() {
+        let _ = writeln!(out, "# {line}");
+    }
+    for (name, entries) in sections {
+        let _ = writeln!(out, "\n[{name}]");
+        for (k, v) in entries {
+            let _ = writeln!(out, "{k} = {}", v.render());
+        }
+    }
+    out
+}
+
+/// Writes a JSON value, pretty-printed, atomically.
+pub fn write_json(path: &Path, value: &Value) -> Result<(), CliError> {
+    let text = serde_json::to_string_pretty(value).unwrap_or_default();
+    write_atomic(path, format!("{text}\n").as_bytes())
+}
+
+/// Checks the shared counts of an experiment: `trials ≥ 1`, `episodes ≥ 1`.
+pub fn check_counts(trials: usize, episodes: usize) -> Result<(), CliError> {
+    if trials == 0 {
+        return Err(CliError::Invalid {
+            name: "--trials",
+            reason: "must be at least 1".into(),
+        });
+    }
+    if episodes == 0 {
+        return Err(CliError::Invalid {
+            name: "--episodes",
+            reason: "must be at least 1".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Checks the ε values: at least one, each finite and `> 0`, no repeats.
+pub fn check_eps(eps: &[f64]) -> Result<(), CliError> {
+    if eps.is_empty() {
+        return Err(CliError::Invalid {
+            name: "--eps",
+            reason: "give at least one value".into(),
+        });
+    }
+    for (i, &e) in eps.iter().enumerate() {
+        if !(e.is_finite() && e > 0.0) {
+            return Err(CliError::Invalid {
+                name: "--eps",
+                reason: format!("{e} is not a finite number > 0"),
+            });
+        }
+        if eps[..i].contains(&e) {
+            return Err(CliError::Invalid {
+                name: "--eps",
+                reason: format!("{e} is given twice"),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The name of Algorithm 1 at threshold `eps`: `mrf-eps-<ε>` with ε in its shortest decimal
+/// form (`mrf-eps-0.1`).
+pub fn mrf_name(eps: f64) -> String {
+    format!("mrf-eps-{eps}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ms(mean: f64, stderr: f64) -> MeanStderr {
+        MeanStderr {
+            mean,
+            stderr,
+            n: 10,
+        }
+    }
+
+    #[test]
+    fn comparisons_follow_the_two_standard_error_rule() {
+        // 0.5 − 0.3 = 0.2 with se √(0.06² + 0.08²) = 0.1: z = 2, not beyond 2.
+        let c = compare(&ms(0.5, 0.06), &ms(0.3, 0.08), true);
+        assert!((c.diff - 0.2).abs() < 1e-12 && (c.stderr - 0.1).abs() < 1e-12);
+        assert_eq!(c.verdict, 0);
+        assert_eq!(compare(&ms(0.51, 0.06), &ms(0.3, 0.08), true).verdict, 1);
+        assert_eq!(compare(&ms(0.51, 0.06), &ms(0.3, 0.08), false).verdict, -1);
+        assert_eq!(compare(&ms(0.1, 0.0), &ms(0.1, 0.0), true).verdict, 0);
+        let c = compare(&ms(0.2, 0.0), &ms(0.1, 0.0), true);
+        assert_eq!((c.z, c.verdict), (f64::INFINITY, 1));
+    }
+
+    #[test]
+    fn toml_reads_back() {
+        let doc = toml_document(
+            "made by a test\nsecond line",
+            &[(
+                "run",
+                vec![
+                    ("trials", TomlValue::Int(10)),
+                    ("eps", TomlValue::Floats(vec![0.05, 0.1, 1.0])),
+                    ("name", TomlValue::Str("a \"b\"\\c".into())),
+                    ("full", TomlValue::Bool(false)),
+                    (
+                        "methods",
+                        TomlValue::Strs(vec!["cem".into(), "power".into()]),
+                    ),
+                    ("bound", TomlValue::Float(60.0)),
+                ],
+            )],
+        );
+        let v: Value = serde_json::to_value(toml::from_str::<toml::Table>(&doc).unwrap()).unwrap();
+        assert_eq!(v["run"]["trials"], 10);
+        assert_eq!(v["run"]["eps"], json!([0.05, 0.1, 1.0]));
+        assert_eq!(v["run"]["name"], "a \"b\"\\c");
+        assert_eq!(v["run"]["full"], false);
+        assert_eq!(v["run"]["methods"], json!(["cem", "power"]));
+        assert_eq!(v["run"]["bound"], 60.0);
+    }
+
+    #[test]
+    fn eps_and_counts_are_checked() {
+        assert!(check_eps(&[0.05, 0.1]).is_ok());
+        for bad in [&[][..], &[-0.1], &[0.0], &[f64::NAN], &[0.1, 0.1]] {
+            assert!(check_eps(bad).is_err(), "{bad:?}");
+        }
+        assert!(check_counts(0, 5).is_err());
+        assert!(check_counts(2, 0).is_err());
+        assert!(check_counts(1, 1).is_ok());
+        assert_eq!(mrf_name(0.1), "mrf-eps-0.1");
+        assert_eq!(mrf_name(0.05), "mrf-eps-0.05");
+    }
+
+    #[test]
+    fn runs_summarise_their_records() {
+        // Two trials of four episodes with known rewards per step and diagnostics.
+        let trial = |t: usize, _seed: u64, obs: &mut dyn SearchObserver| {
+            let mut out = Vec::new();
+            for k in 0..4 {
+                // horizon 10: reward per step = ret / 10.
+                let mut r = EpisodeRecord::new(k, (t + k) as f64, 10, 10, false);
+                r.candidates = 2;
+                r.discarded = usize::from(k == 0);
+                r.acceptance = Some(0.25 * k as f64);
+                obs.episode(&r);
+                out.push(r);
+            }
+            Ok(out)
+        };
+        let run = run_method("toy", 2, 4, 7, |r| Some(r.reward_per_step), trial).unwrap();
+        // Trial 0: 0, .1, .2, .3; trial 1: .1, .2, .3, .4.
+        assert_eq!(run.curve.len(), 4);
+        assert!((run.curve.mean[0] - 0.05).abs() < 1e-12);
+        let s = summarise(&run, &[0.25]).unwrap();
+        assert_eq!(s.final_episodes, 4);
+        // Per-trial means 0.15 and 0.25.
+        assert!((s.auc.mean - 0.2).abs() < 1e-12);
+        assert!((s.auc.stderr - 0.05).abs() < 1e-12);
+        assert_eq!(s.discard_rate, Some(2.0 / 16.0));
+        assert!((s.acceptance.unwrap() - 0.375).abs() < 1e-12);
+        // Window 4 (the whole run): trial 0's mean 0.15 never reaches 0.25, trial 1's does at 4.
+        assert_eq!(s.reach[0].per_trial, vec![None, Some(4)]);
+        assert_eq!(fmt_reach(&s.reach[0]), "4.0 ± 0.0 (never 1/2)");
+        let j = curves_json(&[run], "mean_reward_per_step");
+        assert_eq!(j["toy"]["episodes"], json!([1, 2, 3, 4]));
+        assert_eq!(j["toy"]["stderr"].as_array().unwrap().len(), 4);
+    }
+
+    #[test]
+    fn a_record_without_the_value_is_an_error() {
+        let trial = |_: usize, _: u64, _: &mut dyn SearchObserver| {
+            Ok(vec![EpisodeRecord::new(0, 1.0, 1, 1, false)])
+        };
+        assert!(run_method("toy", 1, 1, 0, |r| r.regret, trial).is_err());
+        assert!(run_method("toy", 1, 2, 0, |r| Some(r.ret), trial).is_err());
+    }
+}
