@@ -21,6 +21,11 @@ pub use task::{ContinuousSearch, ContinuousTask, Rollout};
 mod mrf_policy;
 pub use mrf_policy::{ActionTransitions, MrfPolicy, MrfPolicyInputs};
 // reps re-exports
+mod reps;
+pub use reps::{
+    EpisodicReps, RepsParams, StepReps, ValidRepsParams, episodic_dual, episodic_reps,
+    kl_from_uniform, step_dual, step_reps,
+};
 // tabular re-exports
 // mh re-exports
 mod mh;

@@ -5,3 +5,4 @@ mod baselines;
 mod trials;
 
 mod mrf_policy;
+mod reps;
