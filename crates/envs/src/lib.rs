@@ -46,12 +46,19 @@
 //! # Ok::<(), envs::EnvError>(())
 //! ```
 
+mod cartpole;
 mod error;
 mod garnet;
 pub mod grasp;
 mod gridworld;
 
 pub use error::EnvError;
+// cartpole re-exports
+pub use cartpole::{
+    CartPoleEnv, CartPoleEpisode, CartPoleKernel, CartPoleParams, CartPoleState, CartPoleStep,
+    CartPoleSwingUp, DEFAULT_SUBSTEPS, DEFAULT_VELOCITY_SCALE, FEATURE_SIGMA, FrictionLayout,
+    FrictionModel, MAX_EVENTS, NUM_SEGMENTS, PolicyFeatures, ValidCartPoleParams, wrapped_angle,
+};
 // garnet re-exports
 pub use garnet::{
     GarnetInit, GarnetParams, GarnetReward, RewardDistribution, ValidGarnetParams, garnet,

@@ -1,5 +1,6 @@
 //! Integration tests of envs.
 
+mod cartpole;
 mod garnet;
 mod grasp_camera;
 mod grasp_hand;
