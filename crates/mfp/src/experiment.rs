@@ -149,15 +149,40 @@ pub struct Summary {
     pub wall_seconds: f64,
 }
 
-/// Summarises a run, with "episodes to reach" at each of `levels` (module docs).
-pub fn summarise(run: &MethodRun, levels: &[f64]) -> Result<Summary, CliError> {
+/// Summarises a run, with "episodes to reach" at each of `levels` (module docs): the trailing
+/// mean at or above the level when `higher_is_better` (a reward), at or below it otherwise (a
+/// regret).
+pub fn summarise(
+    run: &MethodRun,
+    levels: &[f64],
+    higher_is_better: bool,
+) -> Result<Summary, CliError> {
     let episodes = run.curve.len();
     let final_episodes = FINAL_EPISODES.min(episodes);
     let window = REACH_WINDOW.min(episodes).max(1);
-    let reach = levels
-        .iter()
-        .map(|&l| run.curve.episodes_to_reach(l, window))
-        .collect::<Result<Vec<_>, _>>()?;
+    let reach = if higher_is_better {
+        levels
+            .iter()
+            .map(|&l| run.curve.episodes_to_reach(l, window))
+            .collect::<Result<Vec<_>, _>>()?
+    } else {
+        // "At most l" is "the negated series at least −l".
+        let negated: Vec<Vec<f64>> = run
+            .curve
+            .series()
+            .iter()
+            .map(|s| s.iter().map(|v| -v).collect())
+            .collect();
+        let curve = LearningCurve::from_trials(&negated)?;
+        levels
+            .iter()
+            .map(|&l| {
+                let mut r = curve.episodes_to_reach(-l, window)?;
+                r.level = l;
+                Ok(r)
+            })
+            .collect::<Result<Vec<_>, CliError>>()?
+    };
     let all = || run.records.iter().flatten();
     let candidates: usize = all().map(|r| r.candidates).sum();
     let discarded: usize = all().map(|r| r.discarded).sum();
@@ -397,7 +422,8 @@ impl TomlValue {
     }
 }
 
-/// A TOML document of `[section]` tables of `key = value` lines (keys are bare words).
+/// A TOML document of `[section]` tables of `key = value` lines (keys quoted where they are
+/// not bare words).
 pub fn toml_document(header: &str, sections: &[(&str, Vec<(&str, TomlValue)>)]) -> String {
     let mut out = String::new();
     for line in header.lines() {
@@ -406,7 +432,17 @@ pub fn toml_document(header: &str, sections: &[(&str, Vec<(&str, TomlValue)>)]) 
     for (name, entries) in sections {
         let _ = writeln!(out, "\n[{name}]");
         for (k, v) in entries {
-            let _ = writeln!(out, "{k} = {}", v.render());
+            // A bare key may hold only letters, digits, `-` and `_` (`mrf-eps-0.1` would be a
+            // dotted key, i.e. a nested table).
+            let key = if !k.is_empty()
+                && k.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+            {
+                k.to_string()
+            } else {
+                toml_str(k)
+            };
+            let _ = writeln!(out, "{key} = {}", v.render());
         }
     }
     out
@@ -466,6 +502,181 @@ pub fn mrf_name(eps: f64) -> String {
     format!("mrf-eps-{eps}")
 }
 
+/// One MRF method in a report: its ε, name and summary.
+#[derive(Debug, Clone, Copy)]
+pub struct MrfEntry<'a> {
+    /// The Bellman-error threshold ε.
+    pub eps: f64,
+    /// The method's name (`mrf-eps-<ε>`).
+    pub name: &'a str,
+    /// Its summary.
+    pub summary: &'a Summary,
+}
+
+fn verdict_word(c: &Comparison, better: &str, worse: &str) -> String {
+    match c.verdict {
+        1 => better.to_string(),
+        -1 => worse.to_string(),
+        _ => "made no clear difference".to_string(),
+    }
+}
+
+fn fmt_diff(c: &Comparison, d: usize) -> String {
+    let z = if c.z.is_finite() {
+        format!("{:.1}", c.z)
+    } else {
+        "∞".to_string()
+    };
+    format!("{:+.d$} ± {:.d$}, {z} s.e.", c.diff, c.stderr)
+}
+
+/// The report's answer to "did the MRF prior help?": every ε against the λ = 0 baseline on
+/// the AUC and the final level (differences `mrf − baseline` ± standard error, verdicts by
+/// [`compare`]), then a sentence for the best ε by AUC. `higher_is_better` is true for a
+/// reward, false for a regret; `what` names the curve's value.
+pub fn prior_section(
+    mrf: &[MrfEntry<'_>],
+    baseline: (&str, &Summary),
+    higher_is_better: bool,
+    what: &str,
+) -> String {
+    let mut out = String::new();
+    let (bname, base) = baseline;
+    if mrf.is_empty() {
+        let _ = writeln!(
+            out,
+            "No MRF method was run, so the prior cannot be assessed."
+        );
+        return out;
+    }
+    let rows: Vec<Vec<String>> = mrf
+        .iter()
+        .map(|m| {
+            let auc = compare(&m.summary.auc, &base.auc, higher_is_better);
+            let fin = compare(&m.summary.final_level, &base.final_level, higher_is_better);
+            vec![
+                m.name.to_string(),
+                fmt_diff(&auc, 3),
+                verdict_word(&auc, "helped", "hurt"),
+                fmt_diff(&fin, 3),
+                verdict_word(&fin, "helped", "hurt"),
+            ]
+        })
+        .collect();
+    let _ = writeln!(
+        out,
+        "Differences `method − {bname}` of the mean {what} ({} is better), ± the standard error of the difference of two independent means; a difference counts when it exceeds {} standard errors.
+",
+        if higher_is_better { "higher" } else { "lower" },
+        SIGNIFICANCE
+    );
+    out.push_str(&markdown_table(
+        &[
+            "method",
+            "Δ AUC",
+            "AUC verdict",
+            "Δ final level",
+            "final verdict",
+        ],
+        &rows,
+    ));
+    let sign = if higher_is_better { 1.0 } else { -1.0 };
+    let best = mrf
+        .iter()
+        .max_by(|a, b| (sign * a.summary.auc.mean).total_cmp(&(sign * b.summary.auc.mean)))
+        .copied();
+    if let Some(best) = best {
+        let auc = compare(&best.summary.auc, &base.auc, higher_is_better);
+        let fin = compare(
+            &best.summary.final_level,
+            &base.final_level,
+            higher_is_better,
+        );
+        let _ = writeln!(
+            out,
+            "
+The best ε by AUC is {} ({}): against {bname} the prior {} on the area under the curve (Δ = {}) and {} on the final level (Δ = {}).{}",
+            best.eps,
+            best.name,
+            verdict_word(&auc, "helped", "hurt"),
+            fmt_diff(&auc, 3),
+            verdict_word(&fin, "helped", "hurt"),
+            fmt_diff(&fin, 3),
+            if mrf.len() > 1 {
+                format!(
+                    " (The best of {} ε values is picked after the fact, which flatters it; the table gives every ε.)",
+                    mrf.len()
+                )
+            } else {
+                String::new()
+            }
+        );
+    }
+    out
+}
+
+/// The report's check of the paper's claim that the smaller ε, the faster: the MRF methods in
+/// increasing ε with their AUCs, whether the AUC is monotone in the claimed direction, and
+/// whether each step between neighbouring ε values is a clear difference ([`compare`]).
+pub fn eps_claim_section(mrf: &[MrfEntry<'_>], higher_is_better: bool) -> String {
+    let mut out = String::new();
+    if mrf.len() < 2 {
+        let _ = writeln!(
+            out,
+            "The claim needs at least two ε values; this run has {}.",
+            mrf.len()
+        );
+        return out;
+    }
+    let mut sorted: Vec<MrfEntry<'_>> = mrf.to_vec();
+    sorted.sort_by(|a, b| a.eps.total_cmp(&b.eps));
+    let listing: Vec<String> = sorted
+        .iter()
+        .map(|m| format!("ε = {}: AUC {}", m.eps, fmt_ms(&m.summary.auc, 3)))
+        .collect();
+    let _ = writeln!(
+        out,
+        "Learning speed is measured by the AUC (the mean of the curve over the budget; {}). In increasing ε: {}.",
+        if higher_is_better {
+            "higher is faster"
+        } else {
+            "lower is faster"
+        },
+        listing.join("; ")
+    );
+    let steps: Vec<Comparison> = sorted
+        .windows(2)
+        .map(|w| compare(&w[0].summary.auc, &w[1].summary.auc, higher_is_better))
+        .collect();
+    // The claim: each smaller ε is at least as fast as the next larger one.
+    let monotone = steps
+        .iter()
+        .all(|c| c.diff * if higher_is_better { 1.0 } else { -1.0 } >= 0.0);
+    let clear = steps.iter().filter(|c| c.verdict == 1).count();
+    let against = steps.iter().filter(|c| c.verdict == -1).count();
+    let verdict = if monotone && clear == steps.len() {
+        "The measured ordering agrees with the claim, and every step between neighbouring ε values is a clear difference."
+            .to_string()
+    } else if monotone {
+        format!(
+            "The measured ordering agrees with the claim, but only {clear} of the {} steps between neighbouring ε values are clear differences; the rest are within noise.",
+            steps.len()
+        )
+    } else if against > 0 {
+        format!(
+            "The measured ordering contradicts the claim: {against} of the {} steps between neighbouring ε values go clearly the other way.",
+            steps.len()
+        )
+    } else {
+        format!(
+            "The measured ordering does not follow the claim, but none of the {} steps between neighbouring ε values that break it is a clear difference.",
+            steps.len()
+        )
+    };
+    let _ = writeln!(out, "{verdict}");
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -507,6 +718,10 @@ mod tests {
                         TomlValue::Strs(vec!["cem".into(), "power".into()]),
                     ),
                     ("bound", TomlValue::Float(60.0)),
+                    (
+                        "mrf-eps-0.05",
+                        TomlValue::Str("MrfSearchParams { eps: 0.05 }".into()),
+                    ),
                 ],
             )],
         );
@@ -517,6 +732,7 @@ mod tests {
         assert_eq!(v["run"]["full"], false);
         assert_eq!(v["run"]["methods"], json!(["cem", "power"]));
         assert_eq!(v["run"]["bound"], 60.0);
+        assert_eq!(v["run"]["mrf-eps-0.05"], "MrfSearchParams { eps: 0.05 }");
     }
 
     #[test]
@@ -552,7 +768,7 @@ mod tests {
         // Trial 0: 0, .1, .2, .3; trial 1: .1, .2, .3, .4.
         assert_eq!(run.curve.len(), 4);
         assert!((run.curve.mean[0] - 0.05).abs() < 1e-12);
-        let s = summarise(&run, &[0.25]).unwrap();
+        let s = summarise(&run, &[0.25], true).unwrap();
         assert_eq!(s.final_episodes, 4);
         // Per-trial means 0.15 and 0.25.
         assert!((s.auc.mean - 0.2).abs() < 1e-12);
@@ -562,9 +778,75 @@ mod tests {
         // Window 4 (the whole run): trial 0's mean 0.15 never reaches 0.25, trial 1's does at 4.
         assert_eq!(s.reach[0].per_trial, vec![None, Some(4)]);
         assert_eq!(fmt_reach(&s.reach[0]), "4.0 ± 0.0 (never 1/2)");
+        // As a regret (lower is better): trial 0 is at most 0.16 at episode 4 (window 4,
+        // mean 0.15), trial 1's mean 0.25 is not.
+        let s = summarise(&run, &[0.16], false).unwrap();
+        assert_eq!(s.reach[0].per_trial, vec![Some(4), None]);
+        assert_eq!(s.reach[0].level, 0.16);
         let j = curves_json(&[run], "mean_reward_per_step");
         assert_eq!(j["toy"]["episodes"], json!([1, 2, 3, 4]));
         assert_eq!(j["toy"]["stderr"].as_array().unwrap().len(), 4);
+    }
+
+    fn summary(auc: MeanStderr, final_level: MeanStderr) -> Summary {
+        Summary {
+            final_level,
+            final_episodes: 20,
+            auc,
+            reach: Vec::new(),
+            discard_rate: None,
+            acceptance: None,
+            kept_least_bad: 0,
+            wall_seconds: 0.0,
+        }
+    }
+
+    #[test]
+    fn report_sections_are_phrased_from_the_numbers() {
+        let base = summary(ms(0.30, 0.02), ms(0.40, 0.02));
+        // ε = 0.05 clearly better on both (z = 0.2/√(0.02²+0.02²) ≈ 7), ε = 0.1 within noise.
+        let good = summary(ms(0.50, 0.02), ms(0.60, 0.02));
+        let same = summary(ms(0.31, 0.02), ms(0.41, 0.02));
+        let mrf = [
+            MrfEntry {
+                eps: 0.05,
+                name: "mrf-eps-0.05",
+                summary: &good,
+            },
+            MrfEntry {
+                eps: 0.1,
+                name: "mrf-eps-0.1",
+                summary: &same,
+            },
+        ];
+        let text = prior_section(&mrf, ("values-only", &base), true, "reward per step");
+        assert!(text.contains("| mrf-eps-0.05 | +0.200 ± 0.028, 7.1 s.e. | helped |"));
+        assert!(text.contains("| mrf-eps-0.1 | +0.010 ± 0.028, 0.4 s.e. | made no clear"));
+        assert!(text.contains(
+            "The best ε by AUC is 0.05 (mrf-eps-0.05): against values-only the prior helped"
+        ));
+        // For a regret the same numbers mean the prior hurt.
+        let text = prior_section(&mrf, ("values-only", &base), false, "regret");
+        assert!(text.contains("| mrf-eps-0.05 | +0.200 ± 0.028, 7.1 s.e. | hurt |"));
+
+        let claim = eps_claim_section(&mrf, true);
+        assert!(claim.contains("ε = 0.05: AUC 0.500 ± 0.020; ε = 0.1: AUC 0.310 ± 0.020"));
+        assert!(claim.contains("agrees with the claim, and every step"));
+        let claim = eps_claim_section(&mrf, false);
+        assert!(claim.contains("contradicts the claim: 1 of the 1 steps"));
+        let close = [
+            MrfEntry {
+                eps: 0.2,
+                name: "mrf-eps-0.2",
+                summary: &base,
+            },
+            mrf[1],
+        ];
+        // 0.1 → 0.31 and 0.2 → 0.30: agrees, within noise.
+        assert!(eps_claim_section(&close, true).contains("only 0 of the 1 steps"));
+        assert!(eps_claim_section(&close, false).contains("does not follow the claim, but none"));
+        assert!(eps_claim_section(&mrf[..1], true).contains("at least two ε values"));
+        assert!(prior_section(&[], ("values-only", &base), true, "x").contains("No MRF method"));
     }
 
     #[test]
