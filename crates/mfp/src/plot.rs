@@ -7,8 +7,9 @@
 //!   pictures need lines, translucent polygons, axis lines and short labels, which is less code
 //!   than configuring a plotting crate without system fonts.
 //! - **Colours.** The Okabe–Ito palette ([`envs::grasp::PALETTE`], legible under the common
-//!   colour-vision deficiencies), in series order; from the ninth series on the colours repeat
-//!   with dashed lines, so every series stays distinguishable.
+//!   colour-vision deficiencies), in series order with its yellow, the weakest on white, last;
+//!   from the ninth series on the colours repeat with dashed lines, so every series stays
+//!   distinguishable.
 //! - **Bands.** Mean ± 1 standard error, filled at 20 % opacity under the mean line (the line
 //!   is drawn over every band, so a wide band never hides another method's mean).
 //! - **Axes.** Both ranges cover every point of every band; ticks are "nice" (1, 2 or 5 × 10ᵏ,
@@ -325,9 +326,16 @@ impl Layout {
     }
 }
 
+/// The order in which series take the palette's colours: its yellow, the weakest on white,
+/// last (after black).
+const COLOUR_ORDER: [usize; 8] = [0, 1, 2, 3, 4, 5, 7, 6];
+
 /// The colour and dash of series `k`.
 fn style(k: usize) -> (Rgb, bool) {
-    (PALETTE[k % PALETTE.len()], k >= PALETTE.len())
+    (
+        PALETTE[COLOUR_ORDER[k % COLOUR_ORDER.len()]],
+        k >= COLOUR_ORDER.len(),
+    )
 }
 
 fn check_size(width: u32, height: u32) -> Result<(), PlotError> {
