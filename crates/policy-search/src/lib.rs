@@ -27,6 +27,11 @@ pub use reps::{
     kl_from_uniform, step_dual, step_reps,
 };
 // tabular re-exports
+mod tabular;
+pub use tabular::{
+    TabularBellmanFit, TabularMrfSearch, TabularSearchParams, ValidTabularSearchParams,
+    tabular_bellman_error, unit_degree_kernel,
+};
 // mh re-exports
 mod mh;
 pub use mh::{MetropolisHastings, MhChain, MhParams, ValidMhParams};

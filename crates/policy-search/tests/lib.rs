@@ -6,3 +6,4 @@ mod trials;
 
 mod mrf_policy;
 mod reps;
+mod tabular;
