@@ -19,6 +19,9 @@
 //!    fit of the executed policy.
 //! 6. **Cool** `τ ← max(cooling · τ, ε_τ)`.
 //!
+//! One episode is one iteration (Algorithm 1 as written): the statistics of steps 4–6 are
+//! updated after every executed episode, so there is no episodes-per-iteration parameter.
+//!
 //! # Choices
 //!
 //! - **Kernel scale.** The RKHS penalty `ρ wᵀ K_π w` is a norm only for a positive
@@ -80,6 +83,26 @@
 //! - **Randomness.** Episode k draws its candidates from `ChaCha8Rng::seed_from_u64(
 //!   episode_seed(seed, k))` (stream 0) and executes on stream 1 of the same seed, so the
 //!   execution noise does not depend on how many candidates were drawn.
+//!
+//! # Measured (8×8 grids, 100 episodes, 10 seeds, release build)
+//!
+//! `cargo test --release -p policy-search --test integration tabular::measure -- --ignored
+//! --nocapture`; one grid per seed shared by all methods, defaults otherwise; final regret =
+//! mean over the last 10 episodes, ± standard error over seeds.
+//!
+//! | family | values-only | ε = 0.06 | ε = 0.08 | ε = 0.1 | ε = 0.15 |
+//! |---|---|---|---|---|---|
+//! | smooth, final regret | 0.172 ± 0.020 | 0.109 ± 0.016 | 0.092 ± 0.011 | 0.113 ± 0.013 | 0.102 ± 0.013 |
+//! | smooth, mean regret over 100 | 0.309 ± 0.020 | 0.309 ± 0.018 | 0.305 ± 0.018 | 0.305 ± 0.016 | 0.290 ± 0.016 |
+//! | rough, final regret | 0.047 ± 0.007 | 0.087 ± 0.011 | 0.065 ± 0.007 | 0.058 ± 0.012 | 0.041 ± 0.010 |
+//! | rough, mean regret over 100 | 0.257 ± 0.011 | 0.346 ± 0.011 | 0.324 ± 0.011 | 0.342 ± 0.018 | 0.303 ± 0.015 |
+//! | discarded per episode (smooth / rough) | 0 / 0 | 7.7 / 7.9 | 1.8 / 1.4 | 0 / 0 | 0 / 0 |
+//! | ms per episode (smooth) | 0.3 | 11.3 | 3.6 | 1.3 | 1.3 |
+//!
+//! On the smooth family the MRF search ends with about half the values-only regret, at every
+//! ε, including those at which nothing is discarded (the λ terms of Eq. 2 alone); the area
+//! under the regret curve is the same within the errors. On the rough family the prior does
+//! not help, and a tight ε (most candidates discarded, the least bad executed) hurts.
 
 use faer::linalg::solvers::Solve;
 use faer::{Col, Mat, Side};

@@ -304,3 +304,51 @@ fn records_are_reproducible_and_the_baseline_keeps_lambda_at_zero() {
     assert_eq!(records[0].tau, Some(p.tau0));
     assert!((records[1].tau.unwrap() - p.cooling * p.tau0).abs() < 1e-15);
 }
+
+/// The measurement behind the numbers in the report (not a check; run it with
+/// `cargo test --release -p policy-search --test integration tabular::measure -- --ignored
+/// --nocapture`): 8×8 smooth and rough grids, 100 episodes, 10 seeds (one grid per seed),
+/// Algorithm 1 at several ε against values-only with otherwise equal parameters.
+#[test]
+#[ignore]
+fn measure_on_8x8_grids() {
+    let (size, episodes, seeds) = (8, 100, 10u64);
+    for (family, params) in [
+        ("smooth", GridFamilyParams::smooth(size, size)),
+        ("rough", GridFamilyParams::rough(size, size)),
+    ] {
+        let mut methods = vec![TabularSearchParams::values_only()];
+        methods.extend([0.06, 0.08, 0.1, 0.15].map(TabularSearchParams::new));
+        for p in methods {
+            let search = TabularMrfSearch::new(p.check().unwrap());
+            let (mut last, mut all, mut discarded) = (Vec::new(), Vec::new(), 0usize);
+            let start = std::time::Instant::now();
+            for seed in 0..seeds {
+                let grid = params
+                    .check()
+                    .unwrap()
+                    .sample(&mut ChaCha8Rng::seed_from_u64(1000 + seed))
+                    .unwrap();
+                let r = search
+                    .run_trial(grid.mdp(), &grid.kernel(), episodes, seed, &mut ())
+                    .unwrap();
+                last.push(mean(&r[episodes - 10..]));
+                all.push(mean(&r));
+                discarded += r.iter().map(|r| r.discarded).sum::<usize>();
+            }
+            let ms = start.elapsed().as_secs_f64() * 1e3 / (episodes as f64 * seeds as f64);
+            let stats = |x: &[f64]| {
+                let m = x.iter().sum::<f64>() / x.len() as f64;
+                let var = x.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (x.len() - 1) as f64;
+                (m, (var / x.len() as f64).sqrt())
+            };
+            let ((lm, ls), (am, as_)) = (stats(&last), stats(&all));
+            println!(
+                "{family:6} {:14} final regret {lm:.3} ± {ls:.3}   mean regret {am:.3} ± {as_:.3}   \
+                 discarded/episode {:.2}   {ms:.2} ms/episode",
+                search.name(),
+                discarded as f64 / (episodes as f64 * seeds as f64),
+            );
+        }
+    }
+}
