@@ -145,6 +145,8 @@ pub struct MrfSearchParams {
     pub target_acceptance: f64,
     /// Initial global proposal scale (times the task's `param_scale`).
     pub initial_scale: f64,
+    /// Largest global proposal scale the adaptation may reach (its smallest is 10⁻³).
+    pub max_scale: f64,
     /// Most candidates drawn per episode (≥ 1).
     pub max_candidates: usize,
     /// Ridge of LSTD-Q, ≥ 0.
@@ -171,6 +173,7 @@ impl Default for MrfSearchParams {
             mh_adaptation_steps: 10,
             target_acceptance: 0.3,
             initial_scale: 1.0,
+            max_scale: 4.0,
             max_candidates: 5,
             lstd_ridge: 1e-3,
             values_only: false,
@@ -259,6 +262,7 @@ impl MrfSearchParams {
             .adaptation_steps(self.mh_adaptation_steps)
             .target_acceptance(self.target_acceptance)
             .initial_scale(self.initial_scale)
+            .scale_bounds(1e-3, self.max_scale)
             .check()?;
         let lstd = LstdParams::new(self.gamma).ridge(self.lstd_ridge).check()?;
         Ok(ValidMrfSearchParams {
@@ -835,6 +839,15 @@ impl Dictionary {
         let mut actions = Vec::new();
         self.centre_actions(task, theta, &mut actions);
         let width = task.action_width();
+        // The Gram K_Θ, evaluated on one triangle (the kernel is symmetric by contract).
+        let mut gram = Mat::<f64>::zeros(m, m);
+        for i in 0..m {
+            for j in 0..=i {
+                let v = task.kernel(self.centre(i), actions[i], self.centre(j), actions[j]);
+                gram[(i, j)] = v;
+                gram[(j, i)] = v;
+            }
+        }
         // Rows A, their mean rewards, and the rows of B = K_Θ − γ T̂_Θ K′_Θ.
         let mut rows = Vec::new();
         let mut rewards = Vec::new();
@@ -861,11 +874,8 @@ impl Dictionary {
             if kept == 0 {
                 continue;
             }
-            let c = self.centre(i);
             let scale = gamma / kept as f64;
-            b_rows.extend(
-                (0..m).map(|j| task.kernel(c, a, self.centre(j), actions[j]) - scale * next_row[j]),
-            );
+            b_rows.extend((0..m).map(|j| gram[(i, j)] - scale * next_row[j]));
             rows.push(i);
             rewards.push(reward / kept as f64);
         }
@@ -884,11 +894,6 @@ impl Dictionary {
                 value: b[(r, j)],
             });
         }
-        // The Gram K_Θ (symmetrised against rounding of an asymmetric kernel evaluation).
-        let gram = Mat::from_fn(m, m, |i, j| {
-            0.5 * (task.kernel(self.centre(i), actions[i], self.centre(j), actions[j])
-                + task.kernel(self.centre(j), actions[j], self.centre(i), actions[i]))
-        });
         let mut normal = Mat::<f64>::zeros(m, m);
         matmul(
             normal.as_mut(),

@@ -41,6 +41,8 @@ pub use continuous::{
     Dictionary, DictionaryFit, EpisodicMrfSearch, MrfSearchParams, ValidMrfSearchParams,
 };
 // cartpole_task re-exports
+mod cartpole_task;
+pub use cartpole_task::{CartPoleTask, PARAM_SCALE};
 // baselines re-exports
 mod baselines;
 pub use baselines::{Cem, CemParams, Power, PowerParams, ValidCemParams, ValidPowerParams};

@@ -391,3 +391,223 @@ fn the_bellman_fit_solves_its_normal_equations() {
     let mean_abs = fit.residual.iter().map(|r| r.abs()).sum::<f64>() / fit.rows.len() as f64;
     assert!((fit.per_transition - mean_abs).abs() < 1e-15);
 }
+
+mod cartpole {
+    use envs::{CartPoleKernel, CartPoleSwingUp, PolicyFeatures};
+    use policy_search::{
+        CartPoleTask, Cem, CemParams, ContinuousSearch, ContinuousTask, EpisodeRecord,
+        EpisodicMrfSearch, MrfSearchParams,
+    };
+    use rand::rngs::ChaCha8Rng;
+    use rand::{RngExt, SeedableRng};
+    use rayon::prelude::*;
+
+    #[test]
+    fn the_task_wraps_the_plant() {
+        let task = CartPoleTask::new(CartPoleSwingUp::new(), PolicyFeatures::Paper);
+        assert_eq!(
+            (task.obs_dim(), task.param_dim(), task.horizon()),
+            (5, 14, 50)
+        );
+        assert_eq!(task.initial_params(), vec![0.0; 14]);
+        // Θ₀ = 0 leaves the pendulum hanging: no reward, the whole horizon.
+        let r = task.rollout(&task.initial_params(), 0).unwrap();
+        assert_eq!((r.len(), r.ret(), r.terminated), (50, 0.0, false));
+        assert!(task.rollout(&[0.0; 3], 0).is_err());
+        // The policy is Θ·q clipped to the bound.
+        let obs = [0.1, 0.0, -0.5, 0.8, 1.0];
+        let mut q = [0.0; 14];
+        PolicyFeatures::Paper.features(&obs, &mut q);
+        let theta: Vec<f64> = (0..14).map(|i| i as f64 - 6.0).collect();
+        let want: f64 = theta.iter().zip(&q).map(|(a, b)| a * b).sum();
+        assert!((task.action(&theta, &obs) - want.clamp(-60.0, 60.0)).abs() < 1e-12);
+        let big = vec![100.0; 14];
+        assert_eq!(task.action(&big, &obs), 60.0);
+        // The rollout replays the plant step by step.
+        let r = task.rollout(&theta, 0).unwrap();
+        let plant = task.plant();
+        let mut s = plant.initial_state();
+        for t in 0..r.len() {
+            assert_eq!(r.state(t), &plant.observe(&s)[..]);
+            let step = plant.step(&s, r.actions[t]);
+            assert_eq!(r.rewards[t], step.reward);
+            s = step.state;
+        }
+        // The kernel is the plant's, on random pairs and on the angles where the sign of the
+        // wrapped θ is delicate (0, ±π with either sign of zero).
+        let k = CartPoleKernel::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let pi = std::f64::consts::PI;
+        let special = [0.0, -0.0, pi, -pi, 0.5 * pi, -0.5 * pi];
+        let mut ones = 0;
+        for trial in 0..20_000 {
+            let mut draw = |t: usize| {
+                let th = if t.is_multiple_of(7) {
+                    special[rng.random_range(0..special.len())]
+                } else {
+                    rng.random_range(-4.0..4.0)
+                };
+                let (s, c) = th.sin_cos();
+                let s = if th == pi {
+                    0.0
+                } else if th == -pi {
+                    -0.0
+                } else {
+                    s
+                };
+                [
+                    rng.random_range(-0.5..0.5),
+                    rng.random_range(-1.0..1.0),
+                    c,
+                    s,
+                    rng.random_range(-1.0..1.0),
+                ]
+            };
+            let (o1, o2) = (draw(trial), draw(trial / 3));
+            let (u1, u2) = (rng.random_range(-8.0..8.0), rng.random_range(-8.0..8.0));
+            let want = k.value(&o1, u1, &o2, u2);
+            assert_eq!(
+                task.kernel(&o1, u1, &o2, u2),
+                want,
+                "{o1:?} {u1} {o2:?} {u2}"
+            );
+            ones += want as usize;
+        }
+        assert!(ones > 1000, "{ones} pairs with K = 1");
+        assert_eq!(task.action_width(), 5.0);
+    }
+
+    #[test]
+    fn q_features_are_a_partition_of_unity_times_powers_of_u() {
+        let task = CartPoleTask::new(CartPoleSwingUp::new(), PolicyFeatures::Paper);
+        let mut phi = vec![0.0; task.q_dim()];
+        for (obs, u) in [
+            ([0.0, 0.0, 1.0, 0.0, 0.0], 0.0),
+            ([0.9, -2.0, -0.9, 0.43589, 8.0], 30.0),
+            ([-5.0, 0.0, 0.0, -1.0, -40.0], -60.0),
+        ] {
+            task.q_features(&obs, u, &mut phi);
+            let ubar = u / 60.0;
+            let sum = |k: usize| phi.iter().skip(k).step_by(3).sum::<f64>();
+            assert!((sum(0) - 1.0).abs() < 1e-12);
+            assert!((sum(1) - ubar).abs() < 1e-12);
+            assert!((sum(2) - ubar * ubar).abs() < 1e-12);
+            assert!(phi.iter().all(|v| v.is_finite()));
+        }
+        assert!(task.q_dim() <= 200);
+    }
+
+    /// The Figure 1 measurement at a reduced scale (`cargo test --release -p policy-search
+    /// --test integration cartpole_figure1 -- --ignored --nocapture`; `MFP_EPISODES`,
+    /// `MFP_SEEDS`, `MFP_EPS` override the defaults). Prints, per method, the mean reward per
+    /// step of the last 20 episodes (mean ± standard error over seeds) and the time per episode.
+    #[test]
+    #[ignore]
+    fn cartpole_figure1() {
+        let var = |name: &str, default: &str| std::env::var(name).unwrap_or(default.into());
+        let episodes: usize = var("MFP_EPISODES", "200").parse().unwrap();
+        let seeds: u64 = var("MFP_SEEDS", "4").parse().unwrap();
+        let seed0: u64 = var("MFP_SEED0", "0").parse().unwrap();
+        let eps: Vec<f64> = var("MFP_EPS", "0.05,0.1,0.2")
+            .split(',')
+            .map(|e| e.parse().unwrap())
+            .collect();
+        let features = match var("MFP_FEATURES", "paper").as_str() {
+            "rich" => PolicyFeatures::Rich,
+            _ => PolicyFeatures::Paper,
+        };
+        let task = CartPoleTask::new(CartPoleSwingUp::new(), features);
+        // Tuning knobs: `MFP_SET="tau0=0.1,cooling=0.98,..."` over the defaults.
+        let mut base = MrfSearchParams::new();
+        for kv in var("MFP_SET", "").split(',').filter(|s| !s.is_empty()) {
+            let (k, v) = kv.split_once('=').unwrap();
+            let f: f64 = v.parse().unwrap();
+            match k {
+                "tau0" => base.tau0 = f,
+                "cooling" => base.cooling = f,
+                "tau_min" => base.tau_min = f,
+                "gamma" => base.gamma = f,
+                "lambda_step" => base.lambda_step = f,
+                "rho" => base.rho = f,
+                "m" => base.dictionary_size = f as usize,
+                "window" => base.window = f as usize,
+                "mh" => base.mh_steps = f as usize,
+                "adapt" => base.mh_adaptation_steps = f as usize,
+                "scale" => base.initial_scale = f,
+                "max_scale" => base.max_scale = f,
+                "candidates" => base.max_candidates = f as usize,
+                "refresh" => base.refresh_every = f as usize,
+                "accept" => base.target_acceptance = f,
+                _ => panic!("unknown knob {k}"),
+            }
+        }
+        let mut methods: Vec<Box<dyn ContinuousSearch>> = eps
+            .iter()
+            .map(|e| {
+                Box::new(EpisodicMrfSearch::new(
+                    base.clone().eps(*e).check().unwrap(),
+                )) as Box<dyn ContinuousSearch>
+            })
+            .collect();
+        methods.push(Box::new(EpisodicMrfSearch::new(
+            base.values_only().check().unwrap(),
+        )));
+        if var("MFP_CEM", "0") == "1" {
+            methods.push(Box::new(Cem::new(CemParams::default().check().unwrap())));
+        }
+        for search in methods {
+            let start = std::time::Instant::now();
+            let trials: Vec<Vec<EpisodeRecord>> = (seed0..seed0 + seeds)
+                .into_par_iter()
+                .map(|seed| search.run_trial(&task, episodes, seed, &mut ()).unwrap())
+                .collect();
+            let cpu = start.elapsed().as_secs_f64() * rayon::current_num_threads() as f64;
+            let tail = episodes.saturating_sub(20);
+            let last: Vec<f64> = trials
+                .iter()
+                .map(|t| t[tail..].iter().map(|r| r.reward_per_step).sum::<f64>() / 20.0)
+                .collect();
+            let n = last.len() as f64;
+            let mean = last.iter().sum::<f64>() / n;
+            let se = (last.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt();
+            let best = trials
+                .iter()
+                .map(|t| t.iter().map(|r| r.reward_per_step).fold(0.0, f64::max))
+                .sum::<f64>()
+                / n;
+            let discard: f64 = trials
+                .iter()
+                .flat_map(|t| t.iter())
+                .map(|r| r.discarded as f64 / r.candidates as f64)
+                .sum::<f64>()
+                / (n * episodes as f64);
+            let least_bad = trials
+                .iter()
+                .flat_map(|t| t.iter())
+                .filter(|r| r.kept_least_bad)
+                .count();
+            let acc: f64 = trials
+                .iter()
+                .flat_map(|t| t.iter())
+                .filter_map(|r| r.acceptance)
+                .sum::<f64>()
+                / (n * (episodes - 1) as f64);
+            let be: Vec<f64> = trials
+                .iter()
+                .flat_map(|t| t.iter())
+                .filter_map(|r| r.bellman_error)
+                .collect();
+            let be = be.iter().sum::<f64>() / be.len().max(1) as f64;
+            let lam = trials
+                .iter()
+                .map(|t| t.last().unwrap().lambda_norm.unwrap_or(0.0))
+                .sum::<f64>()
+                / n;
+            println!(
+                "{:>14}: last-20 {mean:.3} ± {se:.3}  best-episode {best:.3}  discard {discard:.2}  least-bad {least_bad}  BE {be:.3}  acc {acc:.2}  |λ|₁ {lam:.2}  {:.1} ms/episode  per-seed {last:.2?}",
+                search.name(),
+                1e3 * cpu / (n * episodes as f64),
+            );
+        }
+    }
+}
