@@ -46,6 +46,12 @@ use rl_core::{EmpiricalTransitions, FiniteMdp};
 
 use crate::error::SearchError;
 
+const _: () = {
+    const fn send_sync<T: Send + Sync>() {}
+    send_sync::<ActionTransitions>();
+    send_sync::<MrfPolicy<'static, mrf_graph::Potts>>();
+};
+
 /// The estimated transitions `T̂(s, a, ·)` of every (state, action) pair of a finite problem,
 /// over `num_next` successor states: a sparse row per pair, `(s, a)` at row `s·L + a`.
 ///

@@ -44,6 +44,13 @@ use faer::{Col, Mat, Side};
 
 use crate::error::SearchError;
 
+const _: () = {
+    const fn send_sync<T: Send + Sync>() {}
+    send_sync::<ValidRepsParams>();
+    send_sync::<EpisodicReps>();
+    send_sync::<StepReps>();
+};
+
 /// REPS solver parameters, unchecked; [`RepsParams::check`] validates them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RepsParams {

@@ -49,7 +49,8 @@
 //!   episodes, 10 seeds, values-only) it lowers the final regret from 0.29 to 0.17 (smooth)
 //!   and from 0.24 to 0.05 (rough) against the neutral value 0.
 //! - **Bellman error (step 2).** For `t = H−1, …, 0` the L2 kernel Bellman error of step t
-//!   with the RKHS penalty, in closed form (rl-core's [`minimize_residual`]):
+//!   with the RKHS penalty, in closed form (a dense Cholesky of `AᵀA + ρK_{π_t}` up to 256
+//!   states, rl-core's [`minimize_residual`] beyond; the tests check the two agree):
 //!   `w_t = argmin ‖K_{π_t}[O_t,:] w − (r̂ + γ T̂_{π_t} K_{π_{t+1}} w_{t+1})[O_t]‖² + ρ wᵀK_{π_t}w`,
 //!   `w_H = 0`, over the rows `O_t` of the states whose action `π_t(s)` has been observed
 //!   (the weights live on every state). This is the backward sequential form of the
@@ -99,8 +100,8 @@
 //! | discarded per episode (smooth / rough) | 0 / 0 | 7.7 / 7.9 | 1.8 / 1.4 | 0 / 0 | 0 / 0 |
 //! | ms per episode (smooth) | 0.3 | 11.3 | 3.6 | 1.3 | 1.3 |
 //!
-//! On the smooth family the MRF search ends with about half the values-only regret, at every
-//! ε, including those at which nothing is discarded (the λ terms of Eq. 2 alone); the area
+//! On the smooth family the MRF search ends with 35–45 % less regret than values-only, at
+//! every ε, including those at which nothing is discarded (the λ terms of Eq. 2 alone); the area
 //! under the regret curve is the same within the errors. On the rough family the prior does
 //! not help, and a tight ε (most candidates discarded, the least bad executed) hurts.
 
@@ -120,6 +121,13 @@ use crate::error::SearchError;
 use crate::mrf_policy::{ActionTransitions, MrfPolicy, MrfPolicyInputs};
 use crate::observer::{EpisodeRecord, SearchObserver};
 
+const _: () = {
+    const fn send_sync<T: Send + Sync>() {}
+    send_sync::<TabularMrfSearch>();
+    send_sync::<ValidTabularSearchParams>();
+    send_sync::<TabularBellmanFit>();
+};
+
 /// Hyper-parameters of [`TabularMrfSearch`], unchecked; [`TabularSearchParams::check`]
 /// validates them. The defaults are those of [`TabularSearchParams::new`].
 #[derive(Debug, Clone, PartialEq)]
@@ -133,7 +141,8 @@ pub struct TabularSearchParams {
     pub tau_min: f64,
     /// The threshold ε (> 0) on the relative Bellman error `Σ|residual| / Σ|target|` (module
     /// docs), also the relative box half-width of the dual step. Ignored by the values-only
-    /// baseline. Default 0.06.
+    /// baseline. Given to [`TabularSearchParams::new`]; 0.08 did best on the 8×8 smooth grids
+    /// (module docs).
     pub eps: f64,
     /// The λ step size η₀ (> 0). Default 1.
     pub lambda_step: f64,
