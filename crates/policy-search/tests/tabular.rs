@@ -305,6 +305,26 @@ fn records_are_reproducible_and_the_baseline_keeps_lambda_at_zero() {
     assert!((records[1].tau.unwrap() - p.cooling * p.tau0).abs() < 1e-15);
 }
 
+/// Trials run in parallel elsewhere: a trial's records must not depend on the thread count
+/// (Gibbs draws, dense and sparse factorisations inside one trial).
+#[test]
+fn records_do_not_depend_on_the_thread_count() {
+    let grid = smooth_grid(5, 6);
+    let search = TabularMrfSearch::new(TabularSearchParams::new(0.06).check().unwrap());
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                search
+                    .run_trial(grid.mdp(), &grid.kernel(), 12, 3, &mut ())
+                    .unwrap()
+            })
+    };
+    assert_eq!(run(1), run(4));
+}
+
 /// The measurement behind the numbers in the report (not a check; run it with
 /// `cargo test --release -p policy-search --test integration tabular::measure -- --ignored
 /// --nocapture`): 8×8 smooth and rough grids, 100 episodes, 10 seeds (one grid per seed),
