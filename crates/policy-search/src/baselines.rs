@@ -29,9 +29,8 @@
 //! returns (ties: the earlier sample). With smoothing `α`:
 //!
 //! ```text
-//! μ ← α μ_e + (1 − α) μ,      σ ← α σ_e + (1 − α) σ,
-//! σ² ← σ² + (z_g · scale)²,   z_g = extra_noise · max(1 − g / noise_decay, 0)  (z_g = extra_noise
-//!                                                                         when noise_decay = 0)
+//! μ ← α μ_e + (1 − α) μ,      σ ← α σ_e + (1 − α) σ,      σ² ← σ² + (z_g · scale)²,
+//! z_g = extra_noise · max(1 − g / noise_decay, 0)     (z_g = extra_noise when noise_decay = 0)
 //! ```
 //!
 //! where `μ_e`, `σ_e` are the per-coordinate mean and (population, 1/n_e) standard deviation
@@ -39,16 +38,21 @@
 //! remedy against the premature collapse of σ: without it the Gaussian narrows on whatever the
 //! first elites share, which on a noisy or plateau-ridden return (cart-pole: many policies
 //! score 0 until the pendulum first goes over the horizon) stops the search early. They use a
-//! linearly decreasing `Z_t = max(5 − t/10, 0)` on Tetris' scale; the default here is a constant
-//! (`noise_decay = 0`), because the 200-episode budget of Figure 1 holds only ten generations
-//! and a decay would end before it matters. Smoothing σ rather than σ² is the usual variant
-//! (de Boer et al. 2005). A last generation cut short by the episode budget is executed but
-//! not used for an update (there is nothing after it).
+//! linearly decreasing `Z_t = max(5 − t/10, 0)` on Tetris' scale; the default here is a
+//! constant (`noise_decay = 0`): the 200-episode budget of Figure 1 holds only 13 generations
+//! of the default population, too few for a schedule to matter, and in long runs a constant
+//! floor keeps exploring a return that is piecewise constant in Θ. Smoothing σ rather than
+//! σ² follows the smoothed updates of de Boer et al.'s tutorial (2005). A last generation cut
+//! short by the episode budget is executed but not used for an update (there is nothing after
+//! it).
 //!
-//! Defaults ([`CemParams::default`]): `population = 20`, `elite_fraction = 0.2` (4 elites),
-//! `init_std = 1`, `smoothing = 0.7`, `extra_noise = 0.1`, `noise_decay = 0`: common
-//! settings of the CEM literature (an elite fraction of 0.1–0.2, populations of tens),
-//! checked on the smooth toy task of the tests.
+//! Defaults ([`CemParams::default`]), tuned on the cart-pole task (below): `population = 15`,
+//! `elite_fraction = 0.15` (2 elites), `init_std = 6` (90 N per weight with the task's 15 N
+//! scale), `smoothing = 0.7`, `extra_noise = 0.1`, `noise_decay = 0`. The small population
+//! buys generations (13 in 200 episodes); the wide start is what it takes to leave the 30 N
+//! friction zone from Θ₀ = 0, where narrower Gaussians see returns of 0 only. For long runs a
+//! larger population is better (population 100 with 10 elites reaches a reward per step of
+//! 0.73 on average over 8 seeds in 5,000 episodes, against 0.40 for the default).
 //!
 //! # PoWER
 //!
@@ -61,8 +65,8 @@
 //! Θ ← Θ + E[ Σ_t ε_t Q^π(s_t, a_t, t) ] / E[ Σ_t Q^π(s_t, a_t, t) ]
 //! ```
 //!
-//! (Kober & Peters 2011, Eq. 10, with the exploration held fixed over an episode, the
-//! "episodic" variant). With one `ε` per episode the sums over t factor out and `Q^π` of the
+//! (Kober & Peters 2011, the PoWER update, with the exploration held fixed over an episode:
+//! the "episodic" variant). With one `ε` per episode the sums over t factor out and `Q^π` of the
 //! first step is the return `R`, so the update is the return-weighted mean of the explorations,
 //! estimated with the paper's importance sampler, the best `n` rollouts of all so far:
 //!
@@ -73,7 +77,7 @@
 //! where `Θ_i` is the executed parameter vector of rollout `i` (so `Θ_i − Θ` is its
 //! exploration relative to the *current* mean, as in the authors' reference code) and `R_min`
 //! the least return seen so far. One rollout per episode and an update after every rollout.
-//! Optional variance adaptation (Kober & Peters 2011, §4.2):
+//! Optional variance adaptation (the return-weighted variance update of Kober & Peters 2011):
 //! `σ_j² ← Σ (Θ_ij − Θ_j)² w_i / Σ w_i` over the same best n (with the `Θ` before the
 //! update), floored at `min_std · scale_j` so exploration never stops.
 //!
@@ -89,8 +93,25 @@
 //!   change within an episode; the per-step ("state-dependent") exploration of the 2011 paper
 //!   is not implemented.
 //!
-//! Defaults ([`PowerParams::default`]): `explore_std = 0.5`, `best = 10` (the authors' usual
-//! importance-sampling size), `adapt_variance = false`, `min_std = 0.05`.
+//! Defaults ([`PowerParams::default`]), tuned on the cart-pole task (below): `explore_std = 3`
+//! (45 N), `best = 5`, `adapt_variance = true`, `min_std = 0.05`. On the toy bump of the tests
+//! the adapted σ narrows quickly (the importance set's explorations shrink as the mean moves
+//! onto them); on cart-pole it still beat every fixed σ tried.
+//!
+//! # Tuning
+//!
+//! Both methods got the same budget on the cart-pole task ([`crate::CartPoleTask`], default
+//! non-uniform-friction plant, the paper's policy class), scored by the mean reward per step
+//! of the last 20 of 200 episodes over 10 trials on tuning seeds (never the report's): 60
+//! configurations each in three rounds (24, 24, 12: a coarse grid; a second one at wider
+//! exploration, since every width up to one parameter scale stayed at 0; a refinement around
+//! the best), then the four best of each rescored on 40 fresh trials, the defaults being the
+//! best rescored. Grid: CEM population {10, 15, 20, 40}, elite fraction {0.1, 0.15, 0.2},
+//! init_std {0.5, 1, 2, 4, 6, 8}, extra_noise {0.05, 0.1, 0.2, 0.3}, smoothing {0.5, 0.7, 1};
+//! PoWER explore_std {0.25, …, 8}, best {5, 10, 20}, with and without variance adaptation,
+//! min_std {0.05, 0.2, 0.5}. The rescored winners: CEM 0.174 ± 0.024, PoWER 0.130 ± 0.013
+//! (40 trials). The measurement is the ignored test `cartpole_tuning` of
+//! `tests/baselines.rs`.
 
 use rand::rngs::ChaCha8Rng;
 use rand::{Rng, SeedableRng};
@@ -170,11 +191,11 @@ fn sample_diag<R: Rng + ?Sized>(mean: &[f64], std: &[f64], rng: &mut R, out: &mu
 /// Hyper-parameters of the cross-entropy method (module docs; checked by [`CemParams::check`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CemParams {
-    /// Samples (one rollout each) per generation, `≥ 2`. Default 20.
+    /// Samples (one rollout each) per generation, `≥ 2`. Default 15.
     pub population: usize,
-    /// Fraction of a generation kept as elites, in `(0, 1]`; at least one elite. Default 0.2.
+    /// Fraction of a generation kept as elites, in `(0, 1]`; at least one elite. Default 0.15.
     pub elite_fraction: f64,
-    /// Initial standard deviation in units of the task's parameter scale, `> 0`. Default 1.
+    /// Initial standard deviation in units of the task's parameter scale, `> 0`. Default 6.
     pub init_std: f64,
     /// Smoothing `α ∈ (0, 1]` of the mean and standard-deviation updates (1: no memory).
     /// Default 0.7.
@@ -190,9 +211,9 @@ pub struct CemParams {
 impl Default for CemParams {
     fn default() -> Self {
         CemParams {
-            population: 20,
-            elite_fraction: 0.2,
-            init_std: 1.0,
+            population: 15,
+            elite_fraction: 0.15,
+            init_std: 6.0,
             smoothing: 0.7,
             extra_noise: 0.1,
             noise_decay: 0,
@@ -367,11 +388,11 @@ impl ContinuousSearch for Cem {
 #[derive(Debug, Clone, PartialEq)]
 pub struct PowerParams {
     /// Exploration standard deviation `σ` in units of the task's parameter scale, `> 0`.
-    /// Default 0.5.
+    /// Default 3.
     pub explore_std: f64,
-    /// Rollouts of the importance sampler (the best `n` of all so far), `≥ 1`. Default 10.
+    /// Rollouts of the importance sampler (the best `n` of all so far), `≥ 1`. Default 5.
     pub best: usize,
-    /// Adapt `σ` from the best rollouts (Kober & Peters 2011, §4.2). Default false.
+    /// Adapt `σ` from the best rollouts (Kober & Peters 2011). Default true.
     pub adapt_variance: bool,
     /// Floor of an adapted `σ`, in units of the parameter scale, `≥ 0`. Default 0.05.
     pub min_std: f64,
@@ -380,9 +401,9 @@ pub struct PowerParams {
 impl Default for PowerParams {
     fn default() -> Self {
         PowerParams {
-            explore_std: 0.5,
-            best: 10,
-            adapt_variance: false,
+            explore_std: 3.0,
+            best: 5,
+            adapt_variance: true,
             min_std: 0.05,
         }
     }

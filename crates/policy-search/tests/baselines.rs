@@ -132,6 +132,29 @@ impl ContinuousTask for Bowl {
     }
 }
 
+/// CEM settings for the toy bump (the defaults are tuned for cart-pole, whose parameter
+/// scale and landscape differ): a population of 20, 4 elites, σ₀ = the scale.
+fn toy_cem() -> CemParams {
+    CemParams {
+        population: 20,
+        elite_fraction: 0.2,
+        init_std: 1.0,
+        smoothing: 0.7,
+        extra_noise: 0.1,
+        noise_decay: 0,
+    }
+}
+
+/// PoWER settings for the toy bump: fixed σ = half the scale, the best 10.
+fn toy_power() -> PowerParams {
+    PowerParams {
+        explore_std: 0.5,
+        best: 10,
+        adapt_variance: false,
+        min_std: 0.05,
+    }
+}
+
 fn cem(params: CemParams) -> Cem {
     Cem::new(params.check().unwrap())
 }
@@ -150,7 +173,7 @@ fn names() {
 fn cem_finds_the_maximiser() {
     let task = Bowl::new();
     for seed in 0..3 {
-        let (records, mean) = cem(CemParams::default())
+        let (records, mean) = cem(toy_cem())
             .run_with_mean(&task, 600, seed, &mut ())
             .unwrap();
         assert_eq!(records.len(), 600);
@@ -170,9 +193,7 @@ fn cem_records_every_rollout_in_order() {
     let task = Bowl::new().logging();
     let mut seen: Vec<EpisodeRecord> = Vec::new();
     // 47 episodes: two full generations of 20 and a partial one of 7.
-    let records = cem(CemParams::default())
-        .run_trial(&task, 47, 5, &mut seen)
-        .unwrap();
+    let records = cem(toy_cem()).run_trial(&task, 47, 5, &mut seen).unwrap();
     assert_eq!(records, seen);
     let executed = task.executed();
     assert_eq!(executed.len(), 47);
@@ -194,7 +215,7 @@ fn cem_with_one_elite_and_no_smoothing_moves_to_the_best_sample() {
         elite_fraction: 0.25,
         smoothing: 1.0,
         extra_noise: 0.0,
-        ..CemParams::default()
+        ..toy_cem()
     };
     let task = Bowl::new().logging();
     cem(params).run_trial(&task, 12, 3, &mut ()).unwrap();
@@ -253,7 +274,7 @@ fn power_improves() {
     let task = Bowl::new();
     let start = task.value(&task.init);
     for seed in 0..3 {
-        let (records, mean) = power(PowerParams::default())
+        let (records, mean) = power(toy_power())
             .run_with_mean(&task, 300, seed, &mut ())
             .unwrap();
         assert_eq!(records.len(), 300);
@@ -311,7 +332,7 @@ fn power_update_matches_a_recomputation() {
         };
         power(PowerParams {
             best: 4,
-            ..PowerParams::default()
+            ..toy_power()
         })
         .run_trial(&task, 400, 11, &mut ())
         .unwrap();
@@ -328,7 +349,7 @@ fn power_update_matches_a_recomputation() {
         // And the recomputed mean agrees with the method's.
         let (_, mean) = power(PowerParams {
             best: 4,
-            ..PowerParams::default()
+            ..toy_power()
         })
         .run_with_mean(
             &Bowl {
@@ -351,7 +372,7 @@ fn power_with_variance_adaptation_improves() {
     let task = Bowl::new();
     let params = PowerParams {
         adapt_variance: true,
-        ..PowerParams::default()
+        ..toy_power()
     };
     // The adapted σ narrows fast (the importance set's explorations shrink as the mean moves
     // onto them), so this is slower than fixed exploration: it must still move towards Θ*.
@@ -369,7 +390,7 @@ fn power_keeps_the_mean_when_every_return_is_zero() {
         width: 1e-3,
         ..Bowl::new()
     };
-    let (records, mean) = power(PowerParams::default())
+    let (records, mean) = power(toy_power())
         .run_with_mean(&task, 50, 0, &mut ())
         .unwrap();
     assert!(records.iter().all(|r| r.ret == 0.0));
@@ -382,10 +403,8 @@ fn trials_are_reproducible_and_seeded() {
         noise: 0.1,
         ..Bowl::new()
     };
-    let methods: [Box<dyn ContinuousSearch>; 2] = [
-        Box::new(cem(CemParams::default())),
-        Box::new(power(PowerParams::default())),
-    ];
+    let methods: [Box<dyn ContinuousSearch>; 2] =
+        [Box::new(cem(toy_cem())), Box::new(power(toy_power()))];
     for m in &methods {
         let a = m.run_trial(&task, 60, 9, &mut ()).unwrap();
         let b = m.run_trial(&task, 60, 9, &mut ()).unwrap();
@@ -400,35 +419,35 @@ fn bad_params_are_errors() {
     let bad_cem = [
         CemParams {
             population: 1,
-            ..CemParams::default()
+            ..toy_cem()
         },
         CemParams {
             elite_fraction: 0.0,
-            ..CemParams::default()
+            ..toy_cem()
         },
         CemParams {
             elite_fraction: 1.5,
-            ..CemParams::default()
+            ..toy_cem()
         },
         CemParams {
             init_std: 0.0,
-            ..CemParams::default()
+            ..toy_cem()
         },
         CemParams {
             init_std: f64::NAN,
-            ..CemParams::default()
+            ..toy_cem()
         },
         CemParams {
             smoothing: 0.0,
-            ..CemParams::default()
+            ..toy_cem()
         },
         CemParams {
             smoothing: 1.1,
-            ..CemParams::default()
+            ..toy_cem()
         },
         CemParams {
             extra_noise: -0.1,
-            ..CemParams::default()
+            ..toy_cem()
         },
     ];
     for p in bad_cem {
@@ -440,19 +459,19 @@ fn bad_params_are_errors() {
     let bad_power = [
         PowerParams {
             explore_std: 0.0,
-            ..PowerParams::default()
+            ..toy_power()
         },
         PowerParams {
             explore_std: f64::INFINITY,
-            ..PowerParams::default()
+            ..toy_power()
         },
         PowerParams {
             best: 0,
-            ..PowerParams::default()
+            ..toy_power()
         },
         PowerParams {
             min_std: -1.0,
-            ..PowerParams::default()
+            ..toy_power()
         },
     ];
     for p in bad_power {
@@ -465,18 +484,18 @@ fn bad_params_are_errors() {
     let small = CemParams {
         population: 10,
         elite_fraction: 0.01,
-        ..CemParams::default()
+        ..toy_cem()
     };
     assert_eq!(small.check().unwrap().elites(), 1);
-    assert_eq!(CemParams::default().check().unwrap().elites(), 4);
+    assert_eq!(toy_cem().check().unwrap().elites(), 4);
+    // The default: round(15 · 0.15) = 2.
+    assert_eq!(CemParams::default().check().unwrap().elites(), 2);
 }
 
 #[test]
 fn bad_tasks_are_errors() {
-    let methods: [Box<dyn ContinuousSearch>; 2] = [
-        Box::new(cem(CemParams::default())),
-        Box::new(power(PowerParams::default())),
-    ];
+    let methods: [Box<dyn ContinuousSearch>; 2] =
+        [Box::new(cem(toy_cem())), Box::new(power(toy_power()))];
     for m in &methods {
         let short = Bowl {
             init: vec![0.0; 2],
@@ -502,5 +521,250 @@ fn bad_tasks_are_errors() {
             m.run_trial(&broken, 10, 0, &mut ()),
             Err(SearchError::NonFinite { .. })
         ));
+    }
+}
+
+/// The cart-pole measurements of the notes (release build; not part of the suite):
+/// `cargo test --release -p policy-search --test integration -- --ignored --nocapture cartpole_`.
+mod cartpole {
+    use std::time::Instant;
+
+    use envs::{CartPoleSwingUp, PolicyFeatures};
+    use policy_search::{
+        CartPoleTask, Cem, CemParams, ContinuousSearch, ContinuousTask, EpisodeRecord, FnObserver,
+        LearningCurve, Power, PowerParams, run_trials,
+    };
+
+    fn task(features: PolicyFeatures) -> CartPoleTask {
+        CartPoleTask::new(CartPoleSwingUp::new(), features)
+    }
+
+    /// Mean ± stderr over `trials` of the mean reward per step of the last 20 episodes, and
+    /// the AUC.
+    fn score(
+        method: &dyn ContinuousSearch,
+        task: &dyn ContinuousTask,
+        trials: usize,
+        seed: u64,
+    ) -> String {
+        let runs = run_trials(method, task, trials, 200, seed, &|_| {}).unwrap();
+        let curve = LearningCurve::from_records(&runs).unwrap();
+        let last = curve.final_mean(20).unwrap();
+        let auc = curve.auc().unwrap();
+        format!(
+            "last20 {:.4} ± {:.4}  auc {:.4} ± {:.4}",
+            last.mean, last.stderr, auc.mean, auc.stderr
+        )
+    }
+
+    /// The tuning budget: 60 configurations per method in three rounds (24, 24, 12) of 10
+    /// trials × 200 episodes each, on seeds apart from the report's. Round 1 showed
+    /// exploration widths up to one parameter scale (15 N) too narrow to leave the 30 N
+    /// friction zone; rounds 2 and 3 move up and refine; round 4 rescores the four best of each
+    /// method on 40 fresh trials and picks the defaults (printed as rounds 0–3).
+    #[test]
+    #[ignore = "a measurement, run by hand in release"]
+    fn cartpole_tuning() {
+        let task = task(PolicyFeatures::Paper);
+        let rounds: [(&[f64], &[f64]); 2] =
+            [(&[0.05, 0.2], &[0.5, 1.0]), (&[0.1, 0.3], &[2.0, 4.0])];
+        for (round, (noises, inits)) in rounds.iter().enumerate() {
+            for population in [10, 20, 40] {
+                for elite_fraction in [0.1, 0.2] {
+                    for &extra_noise in *noises {
+                        for &init_std in *inits {
+                            let p = CemParams {
+                                population,
+                                elite_fraction,
+                                extra_noise,
+                                init_std,
+                                ..CemParams::default()
+                            };
+                            let m = Cem::new(p.check().unwrap());
+                            println!(
+                                "round {round} cem pop {population} elite {elite_fraction} noise {extra_noise} init {init_std}: {}",
+                                score(&m, &task, 10, 1000)
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        // Round 3: wider initial σ (round 2's best sat at the edge, 4) and the smoothing.
+        let round3 = [
+            (10, 0.1, 6.0, 0.7),
+            (10, 0.1, 8.0, 0.7),
+            (10, 0.2, 6.0, 0.7),
+            (10, 0.2, 8.0, 0.7),
+            (20, 0.1, 6.0, 0.7),
+            (20, 0.1, 8.0, 0.7),
+            (20, 0.2, 6.0, 0.7),
+            (20, 0.2, 8.0, 0.7),
+            (20, 0.1, 4.0, 0.5),
+            (20, 0.1, 4.0, 1.0),
+            (15, 0.15, 4.0, 0.7),
+            (15, 0.15, 6.0, 0.7),
+        ];
+        for (population, elite_fraction, init_std, smoothing) in round3 {
+            let p = CemParams {
+                population,
+                elite_fraction,
+                init_std,
+                smoothing,
+                extra_noise: 0.1,
+                ..CemParams::default()
+            };
+            let m = Cem::new(p.check().unwrap());
+            println!(
+                "round 2 cem pop {population} elite {elite_fraction} init {init_std} smoothing {smoothing}: {}",
+                score(&m, &task, 10, 1000)
+            );
+        }
+        // Round 3 of PoWER: round 2's best (σ = 3 with adaptation) and the floor of σ.
+        for explore_std in [2.0, 2.5, 3.0, 3.5] {
+            for min_std in [0.05, 0.2, 0.5] {
+                let p = PowerParams {
+                    explore_std,
+                    best: 5,
+                    adapt_variance: true,
+                    min_std,
+                };
+                let m = Power::new(p.check().unwrap());
+                println!(
+                    "round 2 power std {explore_std} best 5 adapt true min_std {min_std}: {}",
+                    score(&m, &task, 10, 1000)
+                );
+            }
+        }
+        // Round 4, against the winner's curse of picking the best of 60 noisy scores: the
+        // four best of each method so far, rescored on 40 fresh tuning trials.
+        for (population, elite_fraction, init_std, smoothing) in [
+            (20, 0.1, 4.0, 1.0),
+            (20, 0.1, 4.0, 0.7),
+            (15, 0.15, 6.0, 0.7),
+            (20, 0.1, 8.0, 0.7),
+        ] {
+            let p = CemParams {
+                population,
+                elite_fraction,
+                init_std,
+                smoothing,
+                extra_noise: 0.1,
+                ..CemParams::default()
+            };
+            let m = Cem::new(p.check().unwrap());
+            println!(
+                "round 3 cem pop {population} elite {elite_fraction} init {init_std} smoothing {smoothing}: {}",
+                score(&m, &task, 40, 2000)
+            );
+        }
+        for (explore_std, best) in [(3.0, 5), (3.0, 10), (3.0, 20), (2.5, 5)] {
+            let p = PowerParams {
+                explore_std,
+                best,
+                adapt_variance: true,
+                min_std: 0.05,
+            };
+            let m = Power::new(p.check().unwrap());
+            println!(
+                "round 3 power std {explore_std} best {best} adapt true: {}",
+                score(&m, &task, 40, 2000)
+            );
+        }
+        let power_rounds: [(&[f64], &[bool]); 3] = [
+            (&[0.25, 0.5, 1.0, 2.0], &[false, true]),
+            (&[3.0, 4.0, 6.0, 8.0], &[false]),
+            (&[3.0, 4.0, 6.0, 8.0], &[true]),
+        ];
+        for (round, (stds, adapts)) in power_rounds.iter().enumerate() {
+            for &explore_std in *stds {
+                for best in [5, 10, 20] {
+                    for &adapt_variance in *adapts {
+                        let p = PowerParams {
+                            explore_std,
+                            best,
+                            adapt_variance,
+                            ..PowerParams::default()
+                        };
+                        let m = Power::new(p.check().unwrap());
+                        println!(
+                            "round {} power std {explore_std} best {best} adapt {adapt_variance}: {}",
+                            round.min(1),
+                            score(&m, &task, 10, 1000)
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    #[ignore = "a measurement, run by hand in release"]
+    fn cartpole_numbers() {
+        let task = task(PolicyFeatures::Paper);
+        let cem = Cem::new(CemParams::default().check().unwrap());
+        let power = Power::new(PowerParams::default().check().unwrap());
+        for m in [&cem as &dyn ContinuousSearch, &power] {
+            println!("{} 10 × 200: {}", m.name(), score(m, &task, 10, 0));
+            let start = Instant::now();
+            let runs = run_trials(m, &task, 50, 200, 0, &|_| {}).unwrap();
+            let secs = start.elapsed().as_secs_f64();
+            let curve = LearningCurve::from_records(&runs).unwrap();
+            let last = curve.final_mean(20).unwrap();
+            println!(
+                "{} 50 × 200 in {secs:.2} s on {} threads: last20 {:.4} ± {:.4}",
+                m.name(),
+                rayon::current_num_threads(),
+                last.mean,
+                last.stderr
+            );
+        }
+    }
+
+    /// The best each policy class reaches: CEM for 5,000 episodes, 8 seeds, three
+    /// populations. The task is deterministic, so an executed episode's reward per step is
+    /// that Θ's value exactly.
+    #[test]
+    #[ignore = "a measurement, run by hand in release"]
+    fn cartpole_long_cem() {
+        for features in [PolicyFeatures::Paper, PolicyFeatures::Rich] {
+            let task = task(features);
+            let mut overall = (0.0, 0, 0, 0);
+            for (population, elite_fraction) in [(15, 0.15), (50, 0.2), (100, 0.1)] {
+                let p = CemParams {
+                    population,
+                    elite_fraction,
+                    ..CemParams::default()
+                };
+                let m = Cem::new(p.check().unwrap());
+                let mut bests = Vec::new();
+                let mut finals = Vec::new();
+                for seed in 0..8u64 {
+                    let task = &task;
+                    // (reward per step, episode) of the best executed Θ.
+                    let mut best = (0.0, 0usize);
+                    let mut observer = FnObserver(|r: &EpisodeRecord| {
+                        if r.reward_per_step > best.0 {
+                            best = (r.reward_per_step, r.episode);
+                        }
+                    });
+                    let (_, mean) = m.run_with_mean(task, 5000, seed, &mut observer).unwrap();
+                    bests.push(best.0);
+                    finals.push(task.rollout(&mean, 0).unwrap().reward_per_step());
+                    if best.0 > overall.0 {
+                        overall = (best.0, seed, population, best.1);
+                    }
+                }
+                let mean_best = bests.iter().sum::<f64>() / 8.0;
+                let mean_final = finals.iter().sum::<f64>() / 8.0;
+                println!(
+                    "{features:?} pop {population}: best executed per seed {bests:.2?} (mean {mean_best:.3}); final mean's {mean_final:.3}"
+                );
+            }
+            println!(
+                "{features:?}: best {:.3} (seed {}, population {}, episode {})",
+                overall.0, overall.1, overall.2, overall.3
+            );
+        }
     }
 }

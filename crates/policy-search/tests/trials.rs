@@ -198,3 +198,13 @@ fn run_trials_is_identical_on_one_and_two_threads() {
         assert_ne!(runs[0][0], runs[0][1]);
     }
 }
+
+#[test]
+fn public_types_are_send_and_sync() {
+    fn check<T: Send + Sync>() {}
+    check::<Cem>();
+    check::<Power>();
+    check::<LearningCurve>();
+    check::<policy_search::ReachSummary>();
+    check::<MeanStderr>();
+}
