@@ -74,10 +74,42 @@
 //!   control step and the episode there (`terminated`, reward 0 for that step, the returned
 //!   state is the one at the limit). Otherwise the reward is 1 when the resulting state has
 //!   the pendulum above the horizon, `−cos θ > 0`, and 0 else.
+//! - **Reference controller** ([`ReferenceController`]), for scale. Away from the top it pumps
+//!   energy into the pendulum, `u = k_e (E* − E_p) · (−sign(θ̇ cos θ))`, `k_e` = 6 N/J, with
+//!   the pendulum's energy in the cart's frame `E_p = ½ m l² θ̇² − m g l cos θ`
+//!   (`dE_p/dt = −m l ẍ θ̇ cos θ`) and `E* = 1.5 m g l` (overshooting the upright energy pays
+//!   for the 0.1 s hold, which makes the pumping coarse), plus centring `−55 x − 10 ẋ`; within
+//!   1 rad of upright a linear catch `u = −280.5 φ − 57.7 θ̇ + 33.1 x + 39.2 ẋ`, the
+//!   discrete-time LQR gain (0.1 s zero-order hold, weights diag(10, 1, 100, 1) on
+//!   `(x, ẋ, φ, θ̇)`, R = 0.001) of the upright linearisation `ẍ = (u + m g φ) / M`,
+//!   `φ̈ = (u + (M + m) g φ) / (l M)`; Coulomb compensation `+F_c(x) sign(ẋ)` (along the
+//!   command at rest); and a brake, the full bound against the motion when the cart moves
+//!   outwards and would pass 0.7 m before stopping (the 2 m track is short for a 7 kg system
+//!   pushed at 60 N). Tuning: grid searches, each centred on the previous best: four over the
+//!   nominal episode (pump 1–80 N/J, energy targets 1–1.5 m g l, centring 0–120 N/m and
+//!   0–40 N s/m, catch angles 0.4–1 rad, four LQR weightings scaled 0.7–1.8, compensation
+//!   0–1), whose best sat on a knife edge (±5 % on one gain could crash the cart), then, with
+//!   the brake added, two over a robust score: the mean reward per step over the four variants
+//!   at 60 N and 50 N, each from the nominal start and four perturbed ones (θ₀ = ±0.05 rad,
+//!   ẋ₀ = ±0.05 m/s). The last grid (2592 combinations) is the ignored test
+//!   `tune_reference_controller`: `cargo test --release -p envs --test integration
+//!   cartpole::tune_reference_controller -- --ignored --nocapture`. With every gain scaled by
+//!   0.9–1.1 in turn the mean stays at 0.72 (tested). Its average reward per step
+//!   (return / 50) from the nominal start:
+//!
+//!   | bound | non-uniform | uniform | none | smooth |
+//!   |---|---|---|---|---|
+//!   | 60 N | 0.80 | 0.70 | 0.82 | 0.80 |
+//!   | 50 N | 0.72 | 0.54 | 0.82 | 0.72 |
+//!
 //! - **Policy features** ([`PolicyFeatures`]): the paper's 14 (DESIGN.md §5) with the
 //!   exponential `exp(−x² / (2σ²))`, `σ` = [`FEATURE_SIGMA`] = 0.25 m: above 0.72 on the whole
 //!   central friction zone (`|x| < 0.2`), below 0.14 beyond `|x| = 0.5`, so its weight acts
-//!   as the breakaway force of the start; and a richer class for swing-up and catch.
+//!   as the breakaway force of the start; and a richer class for swing-up and catch
+//!   ([`PolicyFeatures::Rich`], 23) that expresses the reference's law exactly with a 30° gate,
+//!   without friction compensation and with its brake as the edge-guard feature: with gains of
+//!   the reference's family it reaches 0.80 on the default plant (tested), 0.46 without the
+//!   edge guard.
 
 use std::f64::consts::PI;
 
@@ -673,8 +705,17 @@ impl CartPoleSwingUp {
 
     /// Runs one episode from [`CartPoleSwingUp::initial_state`] under `policy` (observation →
     /// force), up to the horizon or the termination.
-    pub fn run(&self, mut policy: impl FnMut(&[f64; 5]) -> f64) -> CartPoleEpisode {
-        let mut state = self.initial_state();
+    pub fn run(&self, policy: impl FnMut(&[f64; 5]) -> f64) -> CartPoleEpisode {
+        self.run_from(self.initial_state(), policy)
+    }
+
+    /// Runs one episode from `start` under `policy`, up to the horizon or the termination.
+    pub fn run_from(
+        &self,
+        start: CartPoleState,
+        mut policy: impl FnMut(&[f64; 5]) -> f64,
+    ) -> CartPoleEpisode {
+        let mut state = start;
         let mut ret = 0.0;
         let horizon = self.params.horizon();
         for t in 0..horizon {
@@ -925,6 +966,21 @@ pub fn wrapped_angle(obs: &[f64]) -> f64 {
     if t == -PI { PI } else { t }
 }
 
+/// `sign` of [`wrapped_angle`] without the `atan2`: `sign(sin θ)`, and for `sin θ = ±0` 0 at
+/// the bottom and +1 at the top (`π`).
+#[inline]
+fn angle_sign(obs: &[f64]) -> f64 {
+    if obs[3] > 0.0 {
+        1.0
+    } else if obs[3] < 0.0 {
+        -1.0
+    } else if obs[2] < 0.0 {
+        1.0
+    } else {
+        0.0
+    }
+}
+
 /// `sign(v)` with `sign(0) = 0`.
 #[inline]
 fn sgn(v: f64) -> f64 {
@@ -1045,11 +1101,17 @@ pub enum PolicyFeatures {
     /// the ends counted to the end segments). `sign 0 = 0`.
     #[default]
     Paper,
-    /// The paper's 14 and 7 more for swing-up and catch (21): with the gate
-    /// `g = 1` iff `cos θ < −cos 30°` (within 30° of upright) and `φ = θ − π` wrapped to
-    /// `(−π, π]` the angle error from upright: `(1 − g) sign(θ̇ cos θ)` (energy pumping away
-    /// from the top: pushing along it raises the pendulum's energy, `dE/dt = −m l ẍ θ̇ cos θ`),
-    /// the linear catch terms `g φ`, `g θ̇`, `g x`, `g ẋ`, and the global `x`, `ẋ` (centring).
+    /// The paper's 14 and 9 more for swing-up and catch (23): with the gate
+    /// `g = 1` iff `cos θ < −cos 30°` (within 30° of upright), `φ = θ − π` wrapped to
+    /// `(−π, π]` the angle error from upright and `e = l θ̇² / (2g) − cos θ` the pendulum's
+    /// energy in the cart's frame in units of `m g l` (with the DESIGN plant's `l = 0.5`,
+    /// `g = 9.81`; 1 upright at rest): `(1 − g) sign(θ̇ cos θ)` and `(1 − g) e sign(θ̇ cos θ)`
+    /// (energy pumping away from the top, `dE/dt = −m l ẍ θ̇ cos θ`: together they express
+    /// `k (E* − E) sign(θ̇ cos θ)` for any gain and target), the linear catch terms `g φ`,
+    /// `g θ̇`, `g x`, `g ẋ`, the global `x`, `ẋ` (centring), and an edge guard
+    /// `−sign(ẋ) · 1[x ẋ > 0 and |x| + ẋ² / (2a) ≥ 0.7 m]` with `a = 60 N / 7 kg` (the cart moves
+    /// outwards and would pass 0.7 m before a full 60 N brake stops it; a large positive
+    /// weight brakes).
     Rich,
 }
 
@@ -1070,7 +1132,7 @@ const PAPER_NAMES: [&str; 14] = [
     "segment_9",
 ];
 
-const RICH_NAMES: [&str; 21] = [
+const RICH_NAMES: [&str; 23] = [
     "sign_theta",
     "sign_theta_dot",
     "sign_theta_sign_theta_dot",
@@ -1086,19 +1148,30 @@ const RICH_NAMES: [&str; 21] = [
     "segment_8",
     "segment_9",
     "pump_sign",
+    "pump_energy",
     "catch_angle",
     "catch_theta_dot",
     "catch_x",
     "catch_x_dot",
     "x",
     "x_dot",
+    "edge_brake",
 ];
+
+/// The rod length and gravity of the DESIGN plant, for the energy feature of
+/// [`PolicyFeatures::Rich`].
+const FEATURE_LENGTH: f64 = 0.5;
+const FEATURE_GRAVITY: f64 = 9.81;
+/// The edge guard of [`PolicyFeatures::Rich`]: full-bound deceleration 60 N / 7 kg (m/s²) and
+/// the distance from the middle (m) not to be passed.
+const FEATURE_BRAKE_DECELERATION: f64 = 60.0 / 7.0;
+const FEATURE_BRAKE_DISTANCE: f64 = 0.7;
 
 /// `cos 30°`: the catch gate of [`PolicyFeatures::Rich`] opens for `cos θ < −cos 30°`.
 const CATCH_GATE_COS: f64 = 0.866_025_403_784_438_6;
 
 impl PolicyFeatures {
-    /// Number of features (14 or 21).
+    /// Number of features (14 or 23).
     pub fn dim(self) -> usize {
         self.names().len()
     }
@@ -1130,13 +1203,23 @@ impl PolicyFeatures {
         if self == PolicyFeatures::Rich {
             let gate = if c < -CATCH_GATE_COS { 1.0 } else { 0.0 };
             let phi = if theta > 0.0 { theta - PI } else { theta + PI };
-            out[14] = (1.0 - gate) * sgn(w * c);
-            out[15] = gate * phi;
-            out[16] = gate * w;
-            out[17] = gate * x;
-            out[18] = gate * x_dot;
-            out[19] = x;
-            out[20] = x_dot;
+            // sign(θ̇ cos θ), with −1 at θ̇ cos θ = 0 so that the pumping starts a pendulum at
+            // rest (the push along −sign is +x).
+            let pump = (1.0 - gate) * if w * c > 0.0 { 1.0 } else { -1.0 };
+            out[14] = pump;
+            out[15] = pump * (FEATURE_LENGTH * w * w / (2.0 * FEATURE_GRAVITY) - c);
+            out[16] = gate * phi;
+            out[17] = gate * w;
+            out[18] = gate * x;
+            out[19] = gate * x_dot;
+            out[20] = x;
+            out[21] = x_dot;
+            let stopping = x_dot * x_dot / (2.0 * FEATURE_BRAKE_DECELERATION);
+            out[22] = if x * x_dot > 0.0 && x.abs() + stopping >= FEATURE_BRAKE_DISTANCE {
+                -sgn(x_dot)
+            } else {
+                0.0
+            };
         }
     }
 }
@@ -1176,9 +1259,125 @@ impl CartPoleKernel {
     /// `K((obs_i, u_i), (obs_j, u_j))` ∈ {0, 1}; observations `[x, ẋ, cos θ, sin θ, θ̇]`.
     pub fn value(&self, obs_i: &[f64], u_i: f64, obs_j: &[f64], u_j: f64) -> f64 {
         let close = (obs_i[0] - obs_j[0]).abs() <= self.dx
-            && wrapped_angle(obs_i) * wrapped_angle(obs_j) >= 0.0
+            && angle_sign(obs_i) * angle_sign(obs_j) >= 0.0
             && obs_i[4] * obs_j[4] >= 0.0
             && (u_i - u_j).abs() <= self.du;
         if close { 1.0 } else { 0.0 }
+    }
+}
+
+/// Gains of the [`ReferenceController`] (SI units); the defaults are the result of the grid
+/// search described in the module docs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReferenceGains {
+    /// Energy pumping gain (N/J): the swing-up force is `pump (E* − E_p)` along
+    /// `−sign(θ̇ cos θ)`.
+    pub pump: f64,
+    /// The energy target `E* = energy_ratio · m g l` (1: just enough to reach the top at rest).
+    pub energy_ratio: f64,
+    /// Centring during the swing-up: `−centre_position · x` (N/m).
+    pub centre_position: f64,
+    /// Centring during the swing-up: `−centre_velocity · ẋ` (N s/m).
+    pub centre_velocity: f64,
+    /// The catch takes over within this angle of upright (rad).
+    pub catch_angle: f64,
+    /// Catch: `−angle · φ` (N/rad), `φ = θ − π` wrapped.
+    pub angle: f64,
+    /// Catch: `−rate · θ̇` (N s/rad).
+    pub rate: f64,
+    /// Catch: `+position · x` (N/m; positive: a cart off centre first moves further out so
+    /// that the pendulum leans back towards the middle).
+    pub position: f64,
+    /// Catch: `+velocity · ẋ` (N s/m).
+    pub velocity: f64,
+    /// Fraction of the local Coulomb force added along the motion (along the command at rest).
+    pub friction_compensation: f64,
+    /// Braking: when the cart moves outwards and would reach this distance from the middle
+    /// (m) before stopping under a full-bound deceleration, it brakes with the full bound.
+    pub brake_distance: f64,
+}
+
+impl Default for ReferenceGains {
+    /// The gains found by the grid search of the module docs.
+    fn default() -> Self {
+        ReferenceGains {
+            pump: 6.0,
+            energy_ratio: 1.5,
+            centre_position: 55.0,
+            centre_velocity: 10.0,
+            catch_angle: 1.0,
+            angle: 280.5,
+            rate: 57.7,
+            position: 33.1,
+            velocity: 39.2,
+            friction_compensation: 1.0,
+            brake_distance: 0.7,
+        }
+    }
+}
+
+/// A hand-designed swing-up controller for scale (issue 5's "reference"): energy pumping to
+/// the upright energy with centring of the cart, a linear catch near the top, and Coulomb
+/// friction compensation from the plant's layout (module docs).
+#[derive(Debug, Clone)]
+pub struct ReferenceController {
+    gains: ReferenceGains,
+    plant: CartPoleSwingUp,
+}
+
+impl ReferenceController {
+    /// The controller with the default (tuned) gains for `plant`.
+    pub fn new(plant: &CartPoleSwingUp) -> Self {
+        Self::with_gains(plant, ReferenceGains::default())
+    }
+
+    /// The controller with `gains` for `plant`.
+    pub fn with_gains(plant: &CartPoleSwingUp, gains: ReferenceGains) -> Self {
+        ReferenceController {
+            gains,
+            plant: plant.clone(),
+        }
+    }
+
+    /// The gains.
+    pub fn gains(&self) -> &ReferenceGains {
+        &self.gains
+    }
+
+    /// The force for observation `[x, ẋ, cos θ, sin θ, θ̇]`, within the plant's bound.
+    pub fn action(&self, obs: &[f64]) -> f64 {
+        let k = &self.gains;
+        let p = self.plant.params();
+        let (x, x_dot, c, w) = (obs[0], obs[1], obs[2], obs[4]);
+        let theta = wrapped_angle(obs);
+        // φ = θ − π wrapped to (−π, π]: the angle from upright.
+        let phi = if theta > 0.0 { theta - PI } else { theta + PI };
+        let command = if phi.abs() < k.catch_angle {
+            -k.angle * phi - k.rate * w + k.position * x + k.velocity * x_dot
+        } else {
+            let (m, l, g) = (p.pole_mass(), p.length(), p.gravity());
+            // The pendulum's energy in the cart's frame, E_p = ½ m l² θ̇² − m g l cos θ:
+            // dE_p/dt = −m l ẍ θ̇ cos θ, so accelerating along −sign(θ̇ cos θ) pumps.
+            let e = 0.5 * m * l * l * w * w - m * g * l * c;
+            let target = k.energy_ratio * m * g * l;
+            // At rest hanging (θ̇ cos θ = 0) this kicks along +x to start the swing.
+            let dir = if w * c > 0.0 { -1.0 } else { 1.0 };
+            k.pump * (target - e) * dir - k.centre_position * x - k.centre_velocity * x_dot
+        };
+        let bound = p.force_bound();
+        // Stopping distance under the full bound alone, ẋ² / (2 u_max / (M + m)).
+        let stopping = x_dot * x_dot * (p.cart_mass() + p.pole_mass()) / (2.0 * bound);
+        if x * x_dot > 0.0 && x.abs() + stopping >= k.brake_distance {
+            return -bound.copysign(x_dot);
+        }
+        let fc = self.plant.friction_at(x);
+        let motion = if x_dot != 0.0 { x_dot } else { command };
+        self.plant
+            .clip(command + k.friction_compensation * fc * sgn(motion))
+    }
+
+    /// Runs one episode of the plant under this controller.
+    pub fn run(&self) -> CartPoleEpisode {
+        self.plant.run(|obs| self.action(obs))
     }
 }

@@ -427,7 +427,7 @@ fn layouts_put_friction_on_their_segments() {
 #[test]
 fn paper_and_rich_features() {
     assert_eq!(PolicyFeatures::Paper.dim(), 14);
-    assert_eq!(PolicyFeatures::Rich.dim(), 21);
+    assert_eq!(PolicyFeatures::Rich.dim(), 23);
     let mut q = vec![0.0; 14];
     // θ = −2 rad (wrapped), θ̇ > 0, x = 0.25 (segment 6).
     let obs = [0.25, 0.0, (-2.0f64).cos(), (-2.0f64).sin(), 1.0];
@@ -441,15 +441,21 @@ fn paper_and_rich_features() {
     assert_eq!(&q[..5], &[0.0, 0.0, 0.0, 1.0, 0.0]);
     assert_eq!(q[9], 1.0);
     // Rich near the top: θ = π − 0.1 (φ = −0.1), gate open, no pumping.
-    let mut r = vec![0.0; 21];
+    let mut r = vec![0.0; 23];
     let t = std::f64::consts::PI - 0.1;
     PolicyFeatures::Rich.features(&[0.1, -0.2, t.cos(), t.sin(), 0.5], &mut r);
-    assert_eq!(r[14], 0.0);
-    assert!((r[15] + 0.1).abs() < 1e-12);
-    assert_eq!(&r[16..], &[0.5, 0.1, -0.2, 0.1, -0.2]);
-    // Rich at the bottom swinging: gate closed, pumping sign(θ̇ cos θ).
+    assert_eq!(&r[14..16], &[0.0, 0.0]);
+    assert!((r[16] + 0.1).abs() < 1e-12);
+    assert_eq!(&r[17..], &[0.5, 0.1, -0.2, 0.1, -0.2, 0.0]);
+    // Rich at the bottom swinging: gate closed, pumping sign(θ̇ cos θ), energy in m g l.
     PolicyFeatures::Rich.features(&[0.1, -0.2, 0.3f64.cos(), 0.3f64.sin(), -2.0], &mut r);
-    assert_eq!(&r[14..19], &[-1.0, 0.0, 0.0, 0.0, 0.0]);
+    let p = CartPoleSwingUp::new();
+    let s = state(0.1, -0.2, 0.3, -2.0);
+    let e = (p.energy(&s) - 0.5 * (M + MP) * 0.04 - MP * L * (-0.2) * (-2.0) * 0.3f64.cos())
+        / (MP * G * L);
+    assert_eq!(r[14], -1.0);
+    assert!((r[15] + e).abs() < 1e-12, "{} vs {e}", r[15]);
+    assert_eq!(&r[16..20], &[0.0, 0.0, 0.0, 0.0]);
     assert_eq!(
         PolicyFeatures::Rich.names()[..14],
         *PolicyFeatures::Paper.names()
@@ -474,6 +480,13 @@ fn kernel_of_design_section_5() {
         wrapped_angle(&[0.0, 0.0, -1.0, -0.0, 0.0]),
         std::f64::consts::PI
     );
+    // Upright with sin θ = −0 wraps to +π (positive); hanging, θ = 0, agrees with both sides.
+    let top = [0.0, 0.0, -1.0, -0.0, 1.0];
+    let bottom = [0.0, 0.0, 1.0, 0.0, 1.0];
+    assert_eq!(k.value(&top, 0.0, &obs(0.0, -0.5, 1.0), 0.0), 0.0);
+    assert_eq!(k.value(&top, 0.0, &obs(0.0, 0.5, 1.0), 0.0), 1.0);
+    assert_eq!(k.value(&bottom, 0.0, &obs(0.0, -0.5, 1.0), 0.0), 1.0);
+    assert_eq!(k.value(&bottom, 0.0, &top, 0.0), 1.0);
 }
 
 fn any_state() -> impl Strategy<Value = CartPoleState> {
@@ -531,6 +544,12 @@ proptest! {
         let p = CartPoleSwingUp::new();
         let (oa, ob) = (p.observe(&a), p.observe(&b));
         prop_assert_eq!(k.value(&oa, ua, &oa, ua), 1.0);
+        // DESIGN.md §5 as written, with θ wrapped by atan2.
+        let spec = (oa[0] - ob[0]).abs() <= 0.2
+            && wrapped_angle(&oa) * wrapped_angle(&ob) >= 0.0
+            && oa[4] * ob[4] >= 0.0
+            && (ua - ub).abs() <= 5.0;
+        prop_assert_eq!(k.value(&oa, ua, &ob, ub), if spec { 1.0 } else { 0.0 });
         prop_assert_eq!(k.value(&oa, ua, &ob, ub), k.value(&ob, ub, &oa, ua));
     }
 
@@ -543,4 +562,245 @@ proptest! {
         prop_assert_eq!(q[2], q[0] * q[1]);
         prop_assert!(q[3] > 0.0 && q[3] <= 1.0);
     }
+}
+
+fn variants(bound: f64) -> [(&'static str, CartPoleSwingUp); 4] {
+    [
+        (
+            "non-uniform",
+            plant(CartPoleParams::new().force_bound(bound)),
+        ),
+        (
+            "uniform",
+            plant(CartPoleParams::uniform().force_bound(bound)),
+        ),
+        (
+            "none",
+            plant(CartPoleParams::frictionless().force_bound(bound)),
+        ),
+        ("smooth", plant(CartPoleParams::smooth().force_bound(bound))),
+    ]
+}
+
+#[test]
+fn the_reference_controller_swings_up_and_balances() {
+    // On the plants where the catch is not fighting friction everywhere the pendulum is up for
+    // most of the episode (the swing-up alone takes about ten steps), and on every variant it
+    // gets up at some point.
+    for bound in [60.0, 50.0] {
+        for (name, p) in variants(bound) {
+            let controller = envs::ReferenceController::new(&p);
+            let episode = controller.run();
+            let floor = 0.5;
+            assert!(
+                episode.reward_per_step() >= floor && !episode.terminated,
+                "{bound} N {name}: {episode:?}"
+            );
+            let mut s = p.initial_state();
+            for _ in 0..50 {
+                let u = controller.action(&p.observe(&s));
+                assert!(u.abs() <= bound);
+                s = p.step(&s, u).state;
+            }
+        }
+    }
+}
+
+/// Episodes of `controller`'s gains on every variant at 60 N and 50 N, from the nominal start and
+/// four perturbed ones (θ₀ = ±0.05 rad, ẋ₀ = ±0.05 m/s): the tuning objective is their mean
+/// reward per step, so that the gains do not sit on a knife edge of the one deterministic
+/// episode.
+fn robust_score(plants: &[CartPoleSwingUp], g: envs::ReferenceGains) -> f64 {
+    let starts = [
+        state(0.0, 0.0, 0.0, 0.0),
+        state(0.0, 0.0, 0.05, 0.0),
+        state(0.0, 0.0, -0.05, 0.0),
+        state(0.0, 0.05, 0.0, 0.0),
+        state(0.0, -0.05, 0.0, 0.0),
+    ];
+    let mut total = 0.0;
+    for p in plants {
+        let c = envs::ReferenceController::with_gains(p, g);
+        for &s in &starts {
+            total += p.run_from(s, |obs| c.action(obs)).reward_per_step();
+        }
+    }
+    total / (plants.len() * starts.len()) as f64
+}
+
+/// The grid search that chose [`envs::ReferenceGains::default`], centred on the best of an
+/// earlier nominal-episode search (pump 1–80 N/J, centring 0–120 N/m and 0–40 N s/m, catch
+/// angles 0.4–1 rad, LQR scales 0.7–1.7, compensation 0–1): every combination below, scored by
+/// [`robust_score`]. Run with `cargo test --release -p envs --test integration
+/// cartpole::tune_reference_controller -- --ignored --nocapture` (half a minute).
+#[test]
+#[ignore = "a grid search, run by hand"]
+fn tune_reference_controller() {
+    // Discrete-time LQR gains (0.1 s hold) of the upright linearisation for four weightings
+    // diag(q_x, q_ẋ, q_φ, q_θ̇), R: (1, 1, 10, 1), 0.01; (5, 1, 50, 1), 0.01;
+    // (1, 0.1, 10, 0.1), 0.001; (10, 1, 100, 1), 0.001.
+    let catches = [
+        (155.5, 33.5, 5.4, 11.1),
+        (179.1, 38.1, 11.4, 16.8),
+        (195.9, 41.2, 15.5, 20.6),
+        (280.5, 57.7, 33.1, 39.2),
+    ];
+    let plants: Vec<CartPoleSwingUp> = [60.0, 50.0]
+        .into_iter()
+        .flat_map(|b| variants(b).map(|(_, p)| p))
+        .collect();
+    let mut best = (f64::NEG_INFINITY, envs::ReferenceGains::default());
+    for pump in [6.0, 7.0, 8.5] {
+        for energy_ratio in [1.3, 1.4, 1.5] {
+            for centre_position in [30.0, 40.0, 55.0] {
+                for centre_velocity in [7.0, 10.0, 14.0] {
+                    for catch_angle in [0.7, 0.8, 0.9, 1.0] {
+                        for &(a, r, x, v) in &catches {
+                            for scale in [1.0, 1.25, 1.5, 1.8] {
+                                for brake_distance in [0.6, 0.7] {
+                                    let g = envs::ReferenceGains {
+                                        pump,
+                                        energy_ratio,
+                                        centre_position,
+                                        centre_velocity,
+                                        catch_angle,
+                                        angle: scale * a,
+                                        rate: scale * r,
+                                        position: scale * x,
+                                        velocity: scale * v,
+                                        friction_compensation: 1.0,
+                                        brake_distance,
+                                    };
+                                    let s = robust_score(&plants, g);
+                                    if s > best.0 {
+                                        best = (s, g);
+                                        eprintln!("{s:.4} {g:?}");
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    for bound in [60.0, 50.0] {
+        for (name, p) in variants(bound) {
+            let ep = envs::ReferenceController::with_gains(&p, best.1).run();
+            eprintln!("{bound} N {name}: {:.3}", ep.reward_per_step());
+        }
+    }
+}
+
+/// Parameters of [`PolicyFeatures::Rich`] that express the reference controller's law with
+/// gains `g` (catch gate 30°, no friction compensation, the edge guard as its brake).
+fn rich_parameters(g: &envs::ReferenceGains, brake: f64) -> Vec<f64> {
+    let mgl = MP * G * L;
+    let mut p = vec![0.0; 23];
+    // k (E* − E_p) · (−sign(θ̇ cos θ)) = −k m g l ρ sign + k m g l e sign.
+    p[14] = -g.pump * mgl * g.energy_ratio;
+    p[15] = g.pump * mgl;
+    // The catch; the global centring terms also act there, so they are taken out.
+    p[16] = -g.angle;
+    p[17] = -g.rate;
+    p[18] = g.position + g.centre_position;
+    p[19] = g.velocity + g.centre_velocity;
+    p[20] = -g.centre_position;
+    p[21] = -g.centre_velocity;
+    p[22] = brake;
+    p
+}
+
+#[test]
+fn the_rich_class_expresses_the_reference_law() {
+    // With a 30° catch gate, no friction compensation and no brake, the reference controller is
+    // a Rich-class policy: the two agree at every observation.
+    let p = CartPoleSwingUp::new();
+    let g = envs::ReferenceGains {
+        catch_angle: std::f64::consts::FRAC_PI_6,
+        friction_compensation: 0.0,
+        brake_distance: f64::INFINITY,
+        ..envs::ReferenceGains::default()
+    };
+    let reference = envs::ReferenceController::with_gains(&p, g);
+    let theta = rich_parameters(&g, 0.0);
+    let mut q = [0.0; 23];
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for _ in 0..2000 {
+        let s = state(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-3.0..3.0),
+            rng.random_range(-7.0..7.0),
+            rng.random_range(-10.0..10.0),
+        );
+        let obs = p.observe(&s);
+        PolicyFeatures::Rich.features(&obs, &mut q);
+        let u = p.clip(q.iter().zip(&theta).map(|(a, b)| a * b).sum());
+        assert!((u - reference.action(&obs)).abs() < 1e-9, "{s:?}");
+    }
+    // At rest hanging both kick.
+    let obs = p.observe(&p.initial_state());
+    PolicyFeatures::Rich.features(&obs, &mut q);
+    assert!(q.iter().zip(&theta).map(|(a, b)| a * b).sum::<f64>() > 30.0);
+    // With the edge guard as the brake (weight 60) and gains from a small grid (the
+    // reference's family in Rich form), the class reaches 0.8 on the default plant: a target of
+    // 0.5 is within reach of a search over it.
+    let g = envs::ReferenceGains {
+        pump: 10.0,
+        energy_ratio: 1.25,
+        centre_position: 55.0,
+        centre_velocity: 20.0,
+        angle: 1.5 * 179.1,
+        rate: 1.5 * 38.1,
+        position: 1.5 * 11.4,
+        velocity: 1.5 * 16.8,
+        ..g
+    };
+    let theta = rich_parameters(&g, 60.0);
+    let episode = p.run(|obs| {
+        PolicyFeatures::Rich.features(obs, &mut q);
+        q.iter().zip(&theta).map(|(a, b)| a * b).sum()
+    });
+    assert!(episode.reward_per_step() >= 0.75, "{episode:?}");
+}
+
+#[test]
+fn the_reference_gains_are_not_on_a_knife_edge() {
+    // Every gain scaled by 0.9, 0.95, 1.05 or 1.1 in turn: the cart hardly ever leaves the
+    // track and the mean reward per step over the eight plants stays high (0.72; 0.74 at the
+    // tuned gains).
+    let plants: Vec<CartPoleSwingUp> = [60.0, 50.0]
+        .into_iter()
+        .flat_map(|b| variants(b).map(|(_, p)| p))
+        .collect();
+    let mut rewards = Vec::new();
+    let mut crashes = 0;
+    for f in [0.9, 0.95, 1.05, 1.1] {
+        for which in 0..11 {
+            let mut g = envs::ReferenceGains::default();
+            let gains = [
+                &mut g.pump,
+                &mut g.energy_ratio,
+                &mut g.centre_position,
+                &mut g.centre_velocity,
+                &mut g.catch_angle,
+                &mut g.angle,
+                &mut g.rate,
+                &mut g.position,
+                &mut g.velocity,
+                &mut g.friction_compensation,
+                &mut g.brake_distance,
+            ];
+            *gains.into_iter().nth(which).unwrap() *= f;
+            for p in &plants {
+                let episode = envs::ReferenceController::with_gains(p, g).run();
+                crashes += usize::from(episode.terminated);
+                rewards.push(episode.reward_per_step());
+            }
+        }
+    }
+    let mean = rewards.iter().sum::<f64>() / rewards.len() as f64;
+    assert!(mean > 0.65, "{mean}");
+    // 3 of the 352 episodes run into a track end (the brake is decided once per 0.1 s).
+    assert!(crashes * 100 <= rewards.len(), "{crashes} crashes");
 }
