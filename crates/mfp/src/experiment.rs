@@ -292,11 +292,15 @@ pub fn fmt_ms(m: &MeanStderr, d: usize) -> String {
     format!("{:.d$} ± {:.d$}", m.mean, m.stderr)
 }
 
-/// "Episodes to reach": `mean ± stderr (never k/n)`, or `never (n/n)`.
+/// "Episodes to reach": `mean ± stderr (never k/n)`, `mean (one trial; never k/n)`, or
+/// `never (n/n)`.
 pub fn fmt_reach(r: &ReachSummary) -> String {
     let n = r.per_trial.len();
     if r.reached.n == 0 {
         format!("never ({n}/{n})")
+    } else if r.reached.n == 1 {
+        // One trial has no standard error: say so rather than print ± 0.
+        format!("{:.1} (one trial; never {}/{n})", r.reached.mean, r.never)
     } else if r.never == 0 {
         fmt_ms(&r.reached, 1)
     } else {
@@ -777,7 +781,7 @@ mod tests {
         assert!((s.acceptance.unwrap() - 0.375).abs() < 1e-12);
         // Window 4 (the whole run): trial 0's mean 0.15 never reaches 0.25, trial 1's does at 4.
         assert_eq!(s.reach[0].per_trial, vec![None, Some(4)]);
-        assert_eq!(fmt_reach(&s.reach[0]), "4.0 ± 0.0 (never 1/2)");
+        assert_eq!(fmt_reach(&s.reach[0]), "4.0 (one trial; never 1/2)");
         // As a regret (lower is better): trial 0 is at most 0.16 at episode 4 (window 4,
         // mean 0.15), trial 1's mean 0.25 is not.
         let s = summarise(&run, &[0.16], false).unwrap();

@@ -6,9 +6,11 @@
 //! assert_eq!(mrf.num_sites(), 64);
 //! ```
 
+pub mod cartpole;
 pub mod commands;
 pub mod experiment;
 pub mod grasp;
+pub mod gridworld;
 pub mod instances;
 pub mod plot;
 

@@ -73,6 +73,24 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The paper's Figure 1: policy search on the cart-pole swing-up (Algorithm 1 at several
+    /// ε, λ = 0, PoWER, CEM, a reference controller), reward per step against episodes.
+    Cartpole {
+        #[command(flatten)]
+        opts: mfp::cartpole::CartpoleOptions,
+        /// Print one JSON object as the last line of stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Algorithm 1 with the grid's 4-neighbour prior against λ = 0 on the smooth and the
+    /// non-smooth gridworld families: regret against episodes.
+    Gridworld {
+        #[command(flatten)]
+        opts: mfp::gridworld::GridworldOptions,
+        /// Print one JSON object as the last line of stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Restore a noisy synthetic image with every minimiser and compare them (a first run).
     Demo {
         /// Output folder for the images (PGM) and `metrics.json`.
@@ -114,6 +132,14 @@ fn run(cli: Cli) -> Result<(serde_json::Value, bool), CliError> {
             opts,
             json,
         } => Ok((mfp::grasp::grasp_scene(&object, &out, &opts)?, json)),
+        Command::Cartpole { opts, json } => {
+            let r = mfp::cartpole::cartpole(&opts)?;
+            Ok((if json { r.json } else { r.summary }, json))
+        }
+        Command::Gridworld { opts, json } => {
+            let r = mfp::gridworld::gridworld(&opts)?;
+            Ok((if json { r.json } else { r.summary }, json))
+        }
         Command::Demo {
             out,
             side,

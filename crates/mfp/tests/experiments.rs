@@ -1,0 +1,327 @@
+//! The experiment drivers' contract (DESIGN.md §6, issue 5): `mfp cartpole` and
+//! `mfp gridworld` print one JSON object of the documented shape as the last line of stdout,
+//! write their figures, metrics, configuration and report with `--out`, are reproducible from
+//! the seed, and refuse bad input with a one-line error before writing anything.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+fn mfp(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_mfp"))
+        .args(args)
+        .output()
+        .expect("the mfp binary runs")
+}
+
+fn last_json(out: &Output) -> Value {
+    assert!(
+        out.status.success(),
+        "mfp failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout.clone()).expect("utf-8 stdout");
+    let last = stdout.lines().last().expect("a last line");
+    serde_json::from_str(last).expect("the last line is one JSON object")
+}
+
+const CARTPOLE_METHODS: [&str; 7] = [
+    "mrf-eps-0.05",
+    "mrf-eps-0.1",
+    "mrf-eps-0.2",
+    "values-only",
+    "power",
+    "cem",
+    "reference",
+];
+
+/// Checks `{"experiment", "trials", "episodes", "methods": {NAME: {"episodes", key,
+/// "stderr"}}}` with every method of `names`, `episodes` entries numbered 1.., finite values
+/// in `range` and non-negative standard errors.
+fn check_contract(
+    v: &Value,
+    experiment: &str,
+    trials: u64,
+    episodes: usize,
+    key: &str,
+    names: &[String],
+    range: (f64, f64),
+) {
+    assert_eq!(v["experiment"], experiment);
+    assert_eq!(v["trials"].as_u64(), Some(trials));
+    assert_eq!(v["episodes"].as_u64(), Some(episodes as u64));
+    let methods = v["methods"].as_object().expect("a methods object");
+    let mut got: Vec<&String> = methods.keys().collect();
+    let mut want: Vec<&String> = names.iter().collect();
+    got.sort();
+    want.sort();
+    assert_eq!(got, want, "the methods");
+    for (name, m) in methods {
+        let ep: Vec<u64> = m["episodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| e.as_u64().unwrap())
+            .collect();
+        assert_eq!(ep, (1..=episodes as u64).collect::<Vec<_>>(), "{name}");
+        let mean = m[key]
+            .as_array()
+            .unwrap_or_else(|| panic!("{name}: no {key}"));
+        let se = m["stderr"].as_array().unwrap();
+        assert_eq!((mean.len(), se.len()), (episodes, episodes), "{name}");
+        for (y, s) in mean.iter().zip(se) {
+            let (y, s) = (y.as_f64().unwrap(), s.as_f64().unwrap());
+            assert!(
+                y >= range.0 && y <= range.1,
+                "{name}: {key} {y} outside {range:?}"
+            );
+            assert!(s >= 0.0 && s.is_finite(), "{name}: stderr {s}");
+        }
+    }
+}
+
+fn cartpole_names() -> Vec<String> {
+    CARTPOLE_METHODS.iter().map(|s| s.to_string()).collect()
+}
+
+#[test]
+fn cartpole_json_contract_and_reproducibility() {
+    let args = ["cartpole", "--trials", "2", "--episodes", "6", "--json"];
+    let first = last_json(&mfp(&args));
+    // Reward per step lies in [0, 1]: one per step at most, never negative.
+    check_contract(
+        &first,
+        "cartpole",
+        2,
+        6,
+        "mean_reward_per_step",
+        &cartpole_names(),
+        (0.0, 1.0),
+    );
+    // The reference controller does not learn: a flat line.
+    let r = first["methods"]["reference"]["mean_reward_per_step"]
+        .as_array()
+        .unwrap();
+    assert!(r.iter().all(|y| y == &r[0]));
+    let again = last_json(&mfp(&args));
+    assert_eq!(first, again, "the same seed gives the same JSON");
+}
+
+fn read(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// Decodes a PNG and returns its size.
+fn png_size(path: &Path) -> (u32, u32) {
+    let file = std::fs::File::open(path).unwrap();
+    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    (info.width, info.height)
+}
+
+#[test]
+fn cartpole_out_writes_figures_metrics_config_and_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = out.to_str().unwrap();
+    let args = [
+        "cartpole",
+        "--trials",
+        "2",
+        "--episodes",
+        "6",
+        "--methods",
+        "mrf,values-only,cem,reference",
+        "--eps",
+        "0.1,0.05",
+        "--seed",
+        "3",
+        "--out",
+        o,
+        "--json",
+    ];
+    let v = last_json(&mfp(&args));
+    let names: Vec<String> = [
+        "mrf-eps-0.05",
+        "mrf-eps-0.1",
+        "values-only",
+        "cem",
+        "reference",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    check_contract(
+        &v,
+        "cartpole",
+        2,
+        6,
+        "mean_reward_per_step",
+        &names,
+        (0.0, 1.0),
+    );
+
+    let metrics: Value = serde_json::from_str(&read(&out.join("metrics.json"))).unwrap();
+    assert_eq!(
+        metrics["methods"], v["methods"],
+        "metrics.json holds the curves"
+    );
+    for n in &names {
+        let s = &metrics["summaries"][n];
+        assert!(s["final"]["mean"].is_f64(), "{n}: {s}");
+        assert!(s["auc"]["stderr"].is_f64(), "{n}");
+        let reach = s["episodes_to_reach"].as_array().unwrap();
+        let levels: Vec<f64> = reach.iter().map(|r| r["level"].as_f64().unwrap()).collect();
+        assert_eq!(levels, [0.3, 0.5]);
+        assert!(s["wall_seconds"].as_f64().unwrap() >= 0.0);
+    }
+    assert_eq!(metrics["config"]["run"]["seed"], 3);
+    assert!(metrics["versions"]["mfp"].is_string());
+
+    let svg = read(&out.join("figure1.svg"));
+    assert!(svg.starts_with("<?xml") && svg.trim_end().ends_with("</svg>"));
+    assert_eq!(
+        svg.matches("<path ").count(),
+        names.len(),
+        "one line per method"
+    );
+    assert_eq!(png_size(&out.join("figure1.png")), mfp::plot::PNG_SIZE);
+
+    let config: toml::Table = toml::from_str(&read(&out.join("config.toml"))).unwrap();
+    assert_eq!(config["run"]["trials"].as_integer(), Some(2));
+    assert_eq!(config["run"]["seed"].as_integer(), Some(3));
+    assert_eq!(config["plant"]["force_bound"].as_float(), Some(60.0));
+    assert!(config["methods"].get("mrf-eps-0.05").is_some());
+
+    let report = read(&out.join("report.md"));
+    for n in &names {
+        assert!(report.contains(n.as_str()), "report.md names {n}");
+    }
+    assert!(
+        report.contains("--seed 3"),
+        "report.md gives the command line"
+    );
+    assert!(report.contains("Did the MRF prior help?"));
+    assert!(report.contains("the smaller ε, the faster"));
+    // No temporary file is left behind by the atomic writes.
+    let leftovers: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
+        .collect();
+    assert!(leftovers.is_empty());
+}
+
+/// Runs a bad command line: it must fail with exactly one line on stderr and create no
+/// output folder.
+fn assert_refused(args: &[&str], what: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("never");
+    let mut all: Vec<&str> = args.to_vec();
+    all.extend(["--out", out.to_str().unwrap(), "--json"]);
+    let o = mfp(&all);
+    assert!(!o.status.success(), "{what}: accepted");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "{what}: stderr is not one line: {stderr}");
+    assert!(lines[0].starts_with("mfp: error:"), "{what}: {}", lines[0]);
+    assert!(!out.exists(), "{what}: wrote {}", out.display());
+}
+
+#[test]
+fn cartpole_refuses_bad_input() {
+    assert_refused(&["cartpole", "--trials", "0"], "zero trials");
+    assert_refused(&["cartpole", "--episodes", "0"], "zero episodes");
+    assert_refused(&["cartpole", "--methods", "cem,sarsa"], "unknown method");
+    assert_refused(&["cartpole", "--eps", "-0.1"], "negative ε");
+    assert_refused(&["cartpole", "--eps", "0.1,0.1"], "repeated ε");
+    assert_refused(
+        &["cartpole", "--force-bound", "20"],
+        "bound below the friction",
+    );
+}
+
+/// The gridworld methods at the default ε values.
+const GRID_METHODS: [&str; 4] = ["mrf-eps-0.06", "mrf-eps-0.08", "mrf-eps-0.1", "values-only"];
+
+#[test]
+fn gridworld_json_contract_out_and_reproducibility() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("grid");
+    let args = [
+        "gridworld",
+        "--trials",
+        "2",
+        "--episodes",
+        "6",
+        "--size",
+        "4",
+        "--json",
+    ];
+    let v = last_json(&mfp(&args));
+    let mut names = Vec::new();
+    for f in ["smooth", "nonsmooth"] {
+        for m in GRID_METHODS {
+            names.push(format!("{f}/{m}"));
+        }
+    }
+    // Regret is ≥ 0 (up to rounding) and below the largest return of these grids (γ-discounted
+    // rewards: a value of at most 2 on these grids).
+    check_contract(&v, "gridworld", 2, 6, "mean_regret", &names, (-1e-9, 10.0));
+    assert_eq!(
+        v,
+        last_json(&mfp(&args)),
+        "the same seed gives the same JSON"
+    );
+
+    let mut with_out: Vec<&str> = args.to_vec();
+    with_out.extend(["--family", "nonsmooth", "--out", out.to_str().unwrap()]);
+    let w = last_json(&mfp(&with_out));
+    let nonsmooth: Vec<String> = names
+        .iter()
+        .filter(|n| n.starts_with("nonsmooth/"))
+        .cloned()
+        .collect();
+    check_contract(
+        &w,
+        "gridworld",
+        2,
+        6,
+        "mean_regret",
+        &nonsmooth,
+        (-1e-9, 10.0),
+    );
+    // One family alone gives that family's numbers of the two-family run.
+    for n in &nonsmooth {
+        assert_eq!(w["methods"][n], v["methods"][n], "{n}");
+    }
+    let metrics: Value = serde_json::from_str(&read(&out.join("metrics.json"))).unwrap();
+    for n in &nonsmooth {
+        assert!(metrics["summaries"][n]["final"]["mean"].is_f64(), "{n}");
+    }
+    let svg = read(&out.join("regret_nonsmooth.svg"));
+    assert_eq!(svg.matches("<path ").count(), 4);
+    assert_eq!(
+        png_size(&out.join("regret_nonsmooth.png")),
+        mfp::plot::PNG_SIZE
+    );
+    assert!(!out.join("regret_smooth.svg").exists());
+    let config: toml::Table = toml::from_str(&read(&out.join("config.toml"))).unwrap();
+    assert_eq!(config["run"]["size"].as_integer(), Some(4));
+    let report = read(&out.join("report.md"));
+    for m in GRID_METHODS {
+        assert!(report.contains(m), "report.md names {m}");
+    }
+    assert!(report.contains("final regret"));
+}
+
+#[test]
+fn gridworld_refuses_bad_input() {
+    assert_refused(&["gridworld", "--trials", "0"], "zero trials");
+    assert_refused(&["gridworld", "--eps", "-0.1"], "negative ε");
+    assert_refused(&["gridworld", "--size", "1"], "a 1 × 1 grid");
+}
