@@ -84,6 +84,24 @@
 //! each new centre takes the λ of its nearest old centre. Fewer than `m` distinct states give
 //! fewer centres.
 //!
+//! # Defaults and how they were tuned
+//!
+//! τ₀ = 10⁻³, cooling 0.97, ε_τ = 10⁻⁴, ε = 0.1, γ = 0.95, η₀ = 1, κ = 0.5, ρ = 0.1, m = 100,
+//! refresh every 10 episodes, a window of 20 episodes, 10 + 20 MH steps per candidate
+//! (target acceptance 0.3, initial scale 1, largest scale 4), 5 candidates, LSTD ridge 10⁻³.
+//! The budget: twelve configurations, each run for 100 episodes on two seeds (100 and 101,
+//! apart from the seeds reported) with ε = 0.1 and with λ = 0, on the default plant and the
+//! paper's features; the configuration with the highest mean (over both methods) of the last
+//! 20 episodes' reward per step was kept. From a first guess (τ₀ = 0.5, ε_τ = 0.02, 10 + 20
+//! MH steps, m = 100, largest scale 4, γ = 0.95) the runs varied τ₀ ∈ {0.1, 0.02, 0.005,
+//! 0.001} (ε_τ = τ₀/10), 5 + 10 and 10 + 40 MH steps, m = 60, largest scale 1, γ = 0.98, and,
+//! at τ₀ = 0.001, 10 + 40 steps and largest scale 8. τ₀ = 10⁻³ with the rest of the first
+//! guess was best (0.11 with ε = 0.1, 0.07 with λ = 0); its two variants gave 0.003 / 0.000
+//! and 0.07 / 0.05, and every configuration with τ₀ ≥ 0.005 at most 0.01. The swing-up's
+//! reward is sparse, so the mean Q̂ of nearby Θ differ by a few thousandths, and a larger τ
+//! makes the chain a random walk (acceptance 0.99). The tuning
+//! signal is weak (two seeds, mostly zero reward); treat the defaults as a starting point.
+//!
 //! # Cost
 //!
 //! A score evaluation costs `m` policy evaluations and Q-feature rows, plus, only for centres
@@ -112,7 +130,8 @@ use crate::observer::{EpisodeRecord, SearchObserver};
 use crate::task::{ContinuousSearch, ContinuousTask, Rollout};
 
 /// Unchecked hyper-parameters of [`EpisodicMrfSearch`]; [`MrfSearchParams::check`] validates
-/// them. The fields are public; the defaults are the cart-pole tuning (see the crate's notes).
+/// them. The fields are public; the defaults are the cart-pole tuning of the module docs
+/// ("Defaults and how they were tuned").
 #[derive(Debug, Clone, PartialEq)]
 pub struct MrfSearchParams {
     /// Initial temperature τ₀ > 0 (reward units, see the module docs).
@@ -158,9 +177,9 @@ pub struct MrfSearchParams {
 impl Default for MrfSearchParams {
     fn default() -> Self {
         MrfSearchParams {
-            tau0: 0.5,
+            tau0: 1e-3,
             cooling: 0.97,
-            tau_min: 0.02,
+            tau_min: 1e-4,
             eps: 0.1,
             gamma: 0.95,
             lambda_step: 1.0,
@@ -733,8 +752,10 @@ impl Dictionary {
         w: &[f64],
     ) -> f64 {
         let a = task.action(theta, s);
+        let width = task.action_width();
+        // K vanishes beyond the action width (the trait's contract): skip those calls.
         (0..self.len())
-            .filter(|&j| w[j] != 0.0)
+            .filter(|&j| w[j] != 0.0 && (actions[j] - a).abs() <= width)
             .map(|j| task.kernel(s, a, self.centre(j), actions[j]) * w[j])
             .sum()
     }
@@ -765,6 +786,7 @@ impl Dictionary {
             return None;
         }
         let kw: f64 = (0..self.len())
+            .filter(|&j| (actions[j] - a).abs() <= width)
             .map(|j| task.kernel(c, a, self.centre(j), actions[j]) * w[j])
             .sum();
         Some(kw - gamma * next_value / kept as f64)
@@ -843,6 +865,9 @@ impl Dictionary {
         let mut gram = Mat::<f64>::zeros(m, m);
         for i in 0..m {
             for j in 0..=i {
+                if (actions[i] - actions[j]).abs() > width {
+                    continue;
+                }
                 let v = task.kernel(self.centre(i), actions[i], self.centre(j), actions[j]);
                 gram[(i, j)] = v;
                 gram[(j, i)] = v;
@@ -867,7 +892,9 @@ impl Dictionary {
                     let s = self.data.next_state(t);
                     let u = task.action(theta, s);
                     for (j, v) in next_row.iter_mut().enumerate() {
-                        *v += task.kernel(s, u, self.centre(j), actions[j]);
+                        if (actions[j] - u).abs() <= width {
+                            *v += task.kernel(s, u, self.centre(j), actions[j]);
+                        }
                     }
                 }
             }
