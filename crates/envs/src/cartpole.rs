@@ -55,12 +55,13 @@
 //!   default `v_s` = [`DEFAULT_VELOCITY_SCALE`] = 0.05 m/s; the field is stiff near `ẋ = 0`
 //!   (`∂ẍ/∂ẋ ≈ −F_c / (v_s D)`), so [`CartPoleParams::check`] rejects a `v_s` for which explicit
 //!   RK4 would be unstable, `h F_c / (v_s M) > 2.5`, and asks for more sub-steps.
-//! - **Sub-steps**: [`DEFAULT_SUBSTEPS`] = 10 RK4 sub-steps of `h` = 10 ms per control step,
-//!   the fewest that pass both requirements: released from θ = 2–3 rad, frictionless and
-//!   unforced, the plant's energy drifts by at most 3.5e-7 (relative) over an episode with
-//!   10 sub-steps (the test asks 1e-6; 5 sub-steps give 1e-5, 20 give 2e-8: fourth order), and
-//!   it runs at about 800k control steps per second on one core with stick–slip friction
-//!   (1.3M without friction; benches/benches/cartpole.rs).
+//! - **Sub-steps**: [`DEFAULT_SUBSTEPS`] = 10 RK4 sub-steps of `h` = 10 ms per control step.
+//!   Released from θ = 2–3 rad, frictionless and unforced, the plant's energy drifts by at most
+//!   3.5e-7 (relative) over an episode with 10 sub-steps, where the test asks 1e-6 (5 sub-steps
+//!   give 1e-5 and fail, 20 give 2e-8: fourth order, so 8 would pass with no margin); and with
+//!   10 the plant runs at 0.7–1.4 million control steps per second on one core depending on
+//!   the friction (benches/benches/cartpole.rs), above the 500k asked. The smooth model's
+//!   `tanh` is computed from one `exp` (the library's is slower) and is tested against it.
 //! - **Default layout**: segments 4 and 5 (`x ∈ [−0.2, 0.2)`), the 0.4 m in the middle of the
 //!   track. The episode starts there at rest, so a policy has to break away from static
 //!   friction before it can pump, and a cart centred for the catch sits in friction: this is
@@ -667,7 +668,7 @@ impl CartPoleSwingUp {
         match self.regime(&y, force) {
             Field::Sliding(f) => f,
             Field::Stuck => self.hold(&y, force),
-            Field::Smooth(fc) => fc * (y[1] * self.inv_vs).tanh(),
+            Field::Smooth(fc) => fc * tanh(y[1] * self.inv_vs),
         }
     }
 
@@ -790,7 +791,7 @@ impl CartPoleSwingUp {
         let friction = match regime {
             Field::Stuck => return [0.0, 0.0, y[3], -(g / l) * s],
             Field::Sliding(f) => f,
-            Field::Smooth(fc) => fc * (y[1] * self.inv_vs).tanh(),
+            Field::Smooth(fc) => fc * tanh(y[1] * self.inv_vs),
         };
         let push = u - friction;
         let w2 = y[3] * y[3];
@@ -978,6 +979,21 @@ fn angle_sign(obs: &[f64]) -> f64 {
         1.0
     } else {
         0.0
+    }
+}
+
+/// `tanh z`, faster here than the library's: `sign(z) (1 − t) / (1 + t)` with `t = e^{−2|z|}`
+/// (relative error ≲ 1e-16 / |z|), and below `|z| = 10⁻³`, where that cancels, the series
+/// `z − z³/3 + 2z⁵/15` (truncation ≲ 1e-22 relative).
+#[inline]
+fn tanh(z: f64) -> f64 {
+    let a = z.abs();
+    if a < 1e-3 {
+        let z2 = z * z;
+        z * (1.0 - z2 / 3.0 * (1.0 - 0.4 * z2))
+    } else {
+        let t = (-2.0 * a).exp();
+        ((1.0 - t) / (1.0 + t)).copysign(z)
     }
 }
 
@@ -1379,5 +1395,25 @@ impl ReferenceController {
     /// Runs one episode of the plant under this controller.
     pub fn run(&self) -> CartPoleEpisode {
         self.plant.run(|obs| self.action(obs))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tanh_matches_the_library() {
+        let mut z = 1e-12;
+        while z < 50.0 {
+            for v in [z, -z, 0.999 * z, 1.001 * z] {
+                let (a, b) = (tanh(v), v.tanh());
+                assert!((a - b).abs() <= 1e-12 * b.abs(), "{v}: {a} vs {b}");
+            }
+            z *= 1.1;
+        }
+        assert_eq!(tanh(0.0), 0.0);
+        assert_eq!(tanh(1e3), 1.0);
+        assert_eq!(tanh(-1e3), -1.0);
     }
 }
