@@ -576,6 +576,20 @@ enum Field {
 }
 
 /// The cart-pole swing-up plant (module docs): deterministic dynamics, reward, termination.
+///
+/// ```
+/// use envs::{CartPoleParams, ReferenceController};
+///
+/// let plant = CartPoleParams::new().check()?.build();
+/// let start = plant.initial_state();
+/// // 25 N cannot break the cart away from the 30 N of the middle segments; 35 N can.
+/// assert_eq!(plant.step(&start, 25.0).state, start);
+/// assert!(plant.step(&start, 35.0).state.x > 0.0);
+/// // The hand-designed reference swings the pendulum up and holds it there.
+/// let episode = ReferenceController::new(&plant).run();
+/// assert!(episode.reward_per_step() > 0.7);
+/// # Ok::<(), envs::EnvError>(())
+/// ```
 #[derive(Debug, Clone)]
 pub struct CartPoleSwingUp {
     params: ValidCartPoleParams,

@@ -222,21 +222,30 @@ fn friction_opposes_motion() {
 
 #[test]
 fn stick_slip_events_converge_with_the_sub_step() {
-    // A slide that stops, sticks and breaks away again under a pendulum swinging hard: the
-    // located events make 10 sub-steps agree with 1280 far better than the sub-step.
+    // 40 N one way, 40 N the other, then nothing, with the pendulum swinging hard: the slide
+    // reverses, stops and sticks. With the events located, 10 sub-steps agree with 1280 to
+    // 2e-6 (an event smeared over a sub-step would cost O(h ẍ) ~ 0.05 m/s).
     let start = state(0.0, 0.4, 2.0, 0.0);
     let run = |substeps: usize| {
         let p = plant(CartPoleParams::uniform().substeps(substeps));
         let mut s = start;
-        let mut stuck_steps = 0;
+        let (mut stuck, mut reversals) = (0, 0);
         for k in 0..15 {
-            s = p.step(&s, if k < 8 { 20.0 } else { -20.0 }).state;
-            stuck_steps += usize::from(s.x_dot == 0.0);
+            let u = [40.0, -40.0, 0.0][(k / 5) % 3];
+            let next = p.step(&s, u).state;
+            stuck += usize::from(next.x_dot == 0.0);
+            reversals += usize::from(next.x_dot * s.x_dot < 0.0);
+            s = next;
         }
-        (s, stuck_steps)
+        (s, stuck, reversals)
     };
-    let (fine, _) = run(1280);
-    let (coarse, _) = run(10);
+    let (fine, stuck, reversals) = run(1280);
+    let (coarse, stuck_coarse, reversals_coarse) = run(10);
+    assert!(
+        stuck > 0 && reversals > 0,
+        "{stuck} stuck, {reversals} reversals"
+    );
+    assert_eq!((stuck, reversals), (stuck_coarse, reversals_coarse));
     let diff = max_abs_diff(&fine, &coarse);
     assert!(diff < 1e-5, "10 vs 1280 sub-steps differ by {diff:e}");
 }
