@@ -21,11 +21,15 @@
 //!   `Σ discarded / Σ candidates` over every episode of every trial (Algorithm 1, step 2), the
 //!   *acceptance* the mean Metropolis–Hastings acceptance over the episodes that report one,
 //!   and *kept least bad* the number of episodes in which every candidate failed the test.
-//! - **Comparisons** ([`compare`]): a difference of two independent means `a − b` with
-//!   standard error `√(se_a² + se_b²)`; it counts as a difference when it exceeds
-//!   [`SIGNIFICANCE`] standard errors (about a 95 % two-sided normal interval), and is reported
-//!   as "no clear difference" otherwise. The reports phrase every verdict from these numbers by
-//!   that rule; nothing in them is written in advance.
+//! - **Comparisons** ([`compare_trials`]): paired by trial, because trial `i` of every method
+//!   has the same seed (in `mfp gridworld`, the same grid): with `d_t = a_t − b_t` the
+//!   difference of the two methods' per-trial statistics (AUC or final level), the difference
+//!   is `mean(d)` with the standard error `s_d/√n` of the paired differences, which removes the
+//!   spread that the shared grid or start puts into both. It counts as a difference when it
+//!   exceeds [`SIGNIFICANCE`] standard errors (about a 95 % two-sided normal interval), and is
+//!   reported as "no clear difference" otherwise. Runs with different numbers of trials fall
+//!   back to independent means, `√(se_a² + se_b²)` ([`compare`]). The reports phrase every
+//!   verdict from these numbers by that rule; nothing in them is written in advance.
 
 use std::fmt::Write as _;
 use std::io::IsTerminal as _;
@@ -147,6 +151,10 @@ pub struct Summary {
     pub kept_least_bad: usize,
     /// Wall-clock seconds of the method's trials.
     pub wall_seconds: f64,
+    /// Each trial's mean over all episodes (the values behind `auc`).
+    pub auc_per_trial: Vec<f64>,
+    /// Each trial's mean over the last `final_episodes` (the values behind `final_level`).
+    pub final_per_trial: Vec<f64>,
 }
 
 /// Summarises a run, with "episodes to reach" at each of `levels` (module docs): the trailing
@@ -187,7 +195,14 @@ pub fn summarise(
     let candidates: usize = all().map(|r| r.candidates).sum();
     let discarded: usize = all().map(|r| r.discarded).sum();
     let acc: Vec<f64> = all().filter_map(|r| r.acceptance).collect();
+    let mean_of = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
+    let series = run.curve.series();
     Ok(Summary {
+        auc_per_trial: series.iter().map(|s| mean_of(s)).collect(),
+        final_per_trial: series
+            .iter()
+            .map(|s| mean_of(&s[episodes - final_episodes..]))
+            .collect(),
         final_level: run.curve.final_mean(final_episodes)?,
         final_episodes,
         auc: run.curve.auc()?,
@@ -262,8 +277,44 @@ pub struct Comparison {
 
 /// Compares two independent means; `higher_is_better` says which way is better (module docs).
 pub fn compare(a: &MeanStderr, b: &MeanStderr, higher_is_better: bool) -> Comparison {
-    let diff = a.mean - b.mean;
-    let stderr = a.stderr.hypot(b.stderr);
+    verdict(a.mean - b.mean, a.stderr.hypot(b.stderr), higher_is_better)
+}
+
+/// Which per-trial statistic [`compare_trials`] compares.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Statistic {
+    /// The mean over all episodes.
+    Auc,
+    /// The mean over the last episodes.
+    Final,
+}
+
+/// Compares two methods' per-trial statistics, paired by trial (module docs); independent
+/// means when the trial counts differ.
+pub fn compare_trials(
+    a: &Summary,
+    b: &Summary,
+    statistic: Statistic,
+    higher_is_better: bool,
+) -> Comparison {
+    let (pa, pb, ma, mb) = match statistic {
+        Statistic::Auc => (&a.auc_per_trial, &b.auc_per_trial, &a.auc, &b.auc),
+        Statistic::Final => (
+            &a.final_per_trial,
+            &b.final_per_trial,
+            &a.final_level,
+            &b.final_level,
+        ),
+    };
+    if pa.len() != pb.len() || pa.is_empty() {
+        return compare(ma, mb, higher_is_better);
+    }
+    let d: Vec<f64> = pa.iter().zip(pb).map(|(x, y)| x - y).collect();
+    let m = MeanStderr::of(&d);
+    verdict(m.mean, m.stderr, higher_is_better)
+}
+
+fn verdict(diff: f64, stderr: f64, higher_is_better: bool) -> Comparison {
     let z = if stderr > 0.0 {
         diff / stderr
     } else if diff == 0.0 {
@@ -525,6 +576,7 @@ fn verdict_word(c: &Comparison, better: &str, worse: &str) -> String {
     }
 }
 
+/// `+d ± se, z s.e.`
 fn fmt_diff(c: &Comparison, d: usize) -> String {
     let z = if c.z.is_finite() {
         format!("{:.1}", c.z)
@@ -535,9 +587,9 @@ fn fmt_diff(c: &Comparison, d: usize) -> String {
 }
 
 /// The report's answer to "did the MRF prior help?": every ε against the λ = 0 baseline on
-/// the AUC and the final level (differences `mrf − baseline` ± standard error, verdicts by
-/// [`compare`]), then a sentence for the best ε by AUC. `higher_is_better` is true for a
-/// reward, false for a regret; `what` names the curve's value.
+/// the AUC and the final level (differences `mrf − baseline` ± standard error, paired by
+/// trial, verdicts by [`compare_trials`]), then a sentence for the best ε by AUC.
+/// `higher_is_better` is true for a reward, false for a regret; `what` names the curve's value.
 pub fn prior_section(
     mrf: &[MrfEntry<'_>],
     baseline: (&str, &Summary),
@@ -553,11 +605,16 @@ pub fn prior_section(
         );
         return out;
     }
+    let versus = |m: &MrfEntry<'_>| {
+        (
+            compare_trials(m.summary, base, Statistic::Auc, higher_is_better),
+            compare_trials(m.summary, base, Statistic::Final, higher_is_better),
+        )
+    };
     let rows: Vec<Vec<String>> = mrf
         .iter()
         .map(|m| {
-            let auc = compare(&m.summary.auc, &base.auc, higher_is_better);
-            let fin = compare(&m.summary.final_level, &base.final_level, higher_is_better);
+            let (auc, fin) = versus(m);
             vec![
                 m.name.to_string(),
                 fmt_diff(&auc, 3),
@@ -569,10 +626,10 @@ pub fn prior_section(
         .collect();
     let _ = writeln!(
         out,
-        "Differences `method − {bname}` of the mean {what} ({} is better), ± the standard error of the difference of two independent means; a difference counts when it exceeds {} standard errors.
-",
+        "Differences `method − {bname}` of the mean {what} ({} is better), ± the standard \
+         error of the per-trial differences (trial i of both methods has the same seed); a \
+         difference counts when it exceeds {SIGNIFICANCE} standard errors.\n",
         if higher_is_better { "higher" } else { "lower" },
-        SIGNIFICANCE
     );
     out.push_str(&markdown_table(
         &[
@@ -587,33 +644,28 @@ pub fn prior_section(
     let sign = if higher_is_better { 1.0 } else { -1.0 };
     let best = mrf
         .iter()
-        .max_by(|a, b| (sign * a.summary.auc.mean).total_cmp(&(sign * b.summary.auc.mean)))
-        .copied();
+        .max_by(|a, b| (sign * a.summary.auc.mean).total_cmp(&(sign * b.summary.auc.mean)));
     if let Some(best) = best {
-        let auc = compare(&best.summary.auc, &base.auc, higher_is_better);
-        let fin = compare(
-            &best.summary.final_level,
-            &base.final_level,
-            higher_is_better,
-        );
+        let (auc, fin) = versus(best);
+        let caveat = if mrf.len() > 1 {
+            format!(
+                " (The best of {} ε values is picked after the fact, which flatters it; the \
+                 table gives every ε.)",
+                mrf.len()
+            )
+        } else {
+            String::new()
+        };
         let _ = writeln!(
             out,
-            "
-The best ε by AUC is {} ({}): against {bname} the prior {} on the area under the curve (Δ = {}) and {} on the final level (Δ = {}).{}",
+            "\nThe best ε by AUC is {} ({}): against {bname} the prior {} on the area under \
+             the curve (Δ = {}) and {} on the final level (Δ = {}).{caveat}",
             best.eps,
             best.name,
             verdict_word(&auc, "helped", "hurt"),
             fmt_diff(&auc, 3),
             verdict_word(&fin, "helped", "hurt"),
             fmt_diff(&fin, 3),
-            if mrf.len() > 1 {
-                format!(
-                    " (The best of {} ε values is picked after the fact, which flatters it; the table gives every ε.)",
-                    mrf.len()
-                )
-            } else {
-                String::new()
-            }
         );
     }
     out
@@ -621,7 +673,8 @@ The best ε by AUC is {} ({}): against {bname} the prior {} on the area under th
 
 /// The report's check of the paper's claim that the smaller ε, the faster: the MRF methods in
 /// increasing ε with their AUCs, whether the AUC is monotone in the claimed direction, and
-/// whether each step between neighbouring ε values is a clear difference ([`compare`]).
+/// whether each step between neighbouring ε values is a clear difference
+/// ([`compare_trials`], paired by trial).
 pub fn eps_claim_section(mrf: &[MrfEntry<'_>], higher_is_better: bool) -> String {
     let mut out = String::new();
     if mrf.len() < 2 {
@@ -640,7 +693,8 @@ pub fn eps_claim_section(mrf: &[MrfEntry<'_>], higher_is_better: bool) -> String
         .collect();
     let _ = writeln!(
         out,
-        "Learning speed is measured by the AUC (the mean of the curve over the budget; {}). In increasing ε: {}.",
+        "Learning speed is measured by the AUC (the mean of the curve over the budget; {}). \
+         In increasing ε: {}.",
         if higher_is_better {
             "higher is faster"
         } else {
@@ -648,34 +702,35 @@ pub fn eps_claim_section(mrf: &[MrfEntry<'_>], higher_is_better: bool) -> String
         },
         listing.join("; ")
     );
+    // Step k compares the smaller ε with the next larger one: "better" means the smaller ε
+    // is faster, as claimed.
     let steps: Vec<Comparison> = sorted
         .windows(2)
-        .map(|w| compare(&w[0].summary.auc, &w[1].summary.auc, higher_is_better))
+        .map(|w| compare_trials(w[0].summary, w[1].summary, Statistic::Auc, higher_is_better))
         .collect();
-    // The claim: each smaller ε is at least as fast as the next larger one.
-    let monotone = steps
-        .iter()
-        .all(|c| c.diff * if higher_is_better { 1.0 } else { -1.0 } >= 0.0);
+    let sign = if higher_is_better { 1.0 } else { -1.0 };
+    let monotone = steps.iter().all(|c| sign * c.diff >= 0.0);
+    let n = steps.len();
     let clear = steps.iter().filter(|c| c.verdict == 1).count();
     let against = steps.iter().filter(|c| c.verdict == -1).count();
-    let verdict = if monotone && clear == steps.len() {
-        "The measured ordering agrees with the claim, and every step between neighbouring ε values is a clear difference."
+    let verdict = if monotone && clear == n {
+        "The measured ordering agrees with the claim, and every step between neighbouring ε \
+         values is a clear difference."
             .to_string()
     } else if monotone {
         format!(
-            "The measured ordering agrees with the claim, but only {clear} of the {} steps between neighbouring ε values are clear differences; the rest are within noise.",
-            steps.len()
+            "The measured ordering agrees with the claim, but only {clear} of the {n} steps \
+             between neighbouring ε values are clear differences; the rest are within noise."
         )
     } else if against > 0 {
         format!(
-            "The measured ordering contradicts the claim: {against} of the {} steps between neighbouring ε values go clearly the other way.",
-            steps.len()
+            "The measured ordering contradicts the claim: {against} of the {n} steps between \
+             neighbouring ε values go clearly the other way."
         )
     } else {
-        format!(
-            "The measured ordering does not follow the claim, but none of the {} steps between neighbouring ε values that break it is a clear difference.",
-            steps.len()
-        )
+        "The measured ordering does not follow the claim, but none of the steps between \
+         neighbouring ε values that break it is a clear difference."
+            .to_string()
     };
     let _ = writeln!(out, "{verdict}");
     out
@@ -792,25 +847,54 @@ mod tests {
         assert_eq!(j["toy"]["stderr"].as_array().unwrap().len(), 4);
     }
 
-    fn summary(auc: MeanStderr, final_level: MeanStderr) -> Summary {
+    /// A summary whose AUC and final level have the given per-trial values.
+    fn summary(auc: &[f64], final_level: &[f64]) -> Summary {
         Summary {
-            final_level,
+            final_level: MeanStderr::of(final_level),
             final_episodes: 20,
-            auc,
+            auc: MeanStderr::of(auc),
             reach: Vec::new(),
             discard_rate: None,
             acceptance: None,
             kept_least_bad: 0,
             wall_seconds: 0.0,
+            auc_per_trial: auc.to_vec(),
+            final_per_trial: final_level.to_vec(),
         }
+    }
+
+    /// The table row of `name`.
+    fn row<'a>(text: &'a str, name: &str) -> &'a str {
+        let start = format!("| {name} |");
+        text.lines()
+            .find(|l| l.starts_with(&start))
+            .unwrap_or_else(|| panic!("no row {name} in {text}"))
+    }
+
+    #[test]
+    fn comparisons_are_paired_by_trial() {
+        // b is a everywhere plus 0.1: the independent means are within noise (se ≈ 0.58 each),
+        // the paired differences are exactly −0.1 with no spread.
+        let a = summary(&[1.0, 2.0, 3.0], &[1.0, 2.0, 3.0]);
+        let b = summary(&[1.1, 2.1, 3.1], &[1.1, 2.1, 3.1]);
+        assert_eq!(compare(&a.auc, &b.auc, true).verdict, 0);
+        let c = compare_trials(&a, &b, Statistic::Auc, true);
+        assert!((c.diff + 0.1).abs() < 1e-12 && c.stderr < 1e-12);
+        assert_eq!(c.verdict, -1);
+        assert_eq!(compare_trials(&a, &b, Statistic::Final, false).verdict, 1);
+        // Different trial counts: independent means.
+        let short = summary(&[1.1, 2.1], &[1.1, 2.1]);
+        let c = compare_trials(&a, &short, Statistic::Auc, true);
+        assert_eq!(c, compare(&a.auc, &short.auc, true));
     }
 
     #[test]
     fn report_sections_are_phrased_from_the_numbers() {
-        let base = summary(ms(0.30, 0.02), ms(0.40, 0.02));
-        // ε = 0.05 clearly better on both (z = 0.2/√(0.02²+0.02²) ≈ 7), ε = 0.1 within noise.
-        let good = summary(ms(0.50, 0.02), ms(0.60, 0.02));
-        let same = summary(ms(0.31, 0.02), ms(0.41, 0.02));
+        let base = summary(&[0.28, 0.30, 0.32], &[0.38, 0.40, 0.42]);
+        // Paired differences: 0.21, 0.20, 0.19 (mean 0.2, s.e. 0.01/√3 ≈ 0.006): clear.
+        let good = summary(&[0.49, 0.50, 0.51], &[0.59, 0.60, 0.61]);
+        // 0.02, 0.03, −0.02 (mean 0.01, s.e. ≈ 0.015): within noise.
+        let same = summary(&[0.30, 0.33, 0.30], &[0.40, 0.43, 0.40]);
         let mrf = [
             MrfEntry {
                 eps: 0.05,
@@ -824,20 +908,33 @@ mod tests {
             },
         ];
         let text = prior_section(&mrf, ("values-only", &base), true, "reward per step");
-        assert!(text.contains("| mrf-eps-0.05 | +0.200 ± 0.028, 7.1 s.e. | helped |"));
-        assert!(text.contains("| mrf-eps-0.1 | +0.010 ± 0.028, 0.4 s.e. | made no clear"));
+        let r = row(&text, "mrf-eps-0.05");
+        assert!(
+            r.starts_with("| mrf-eps-0.05 | +0.200 ± 0.006, 34.6 s.e. | helped |"),
+            "{r}"
+        );
+        assert!(r.ends_with("| helped |"), "{r}");
+        let r = row(&text, "mrf-eps-0.1");
+        assert!(r.starts_with("| mrf-eps-0.1 | +0.010 ± 0.015, 0.7 s.e. | made no clear"));
         assert!(text.contains(
             "The best ε by AUC is 0.05 (mrf-eps-0.05): against values-only the prior helped"
         ));
-        // For a regret the same numbers mean the prior hurt.
+        // For a regret the same numbers mean the prior hurt, and the best ε is the other one.
         let text = prior_section(&mrf, ("values-only", &base), false, "regret");
-        assert!(text.contains("| mrf-eps-0.05 | +0.200 ± 0.028, 7.1 s.e. | hurt |"));
+        assert!(row(&text, "mrf-eps-0.05").contains("| hurt |"));
+        assert!(text.contains("The best ε by AUC is 0.1 (mrf-eps-0.1)"));
 
         let claim = eps_claim_section(&mrf, true);
-        assert!(claim.contains("ε = 0.05: AUC 0.500 ± 0.020; ε = 0.1: AUC 0.310 ± 0.020"));
-        assert!(claim.contains("agrees with the claim, and every step"));
+        assert!(claim.contains("ε = 0.05: AUC 0.500 ± 0.006; ε = 0.1: AUC 0.310 ± 0.010"));
+        assert!(
+            claim.contains("agrees with the claim, and every step"),
+            "{claim}"
+        );
         let claim = eps_claim_section(&mrf, false);
-        assert!(claim.contains("contradicts the claim: 1 of the 1 steps"));
+        assert!(
+            claim.contains("contradicts the claim: 1 of the 1 steps"),
+            "{claim}"
+        );
         let close = [
             MrfEntry {
                 eps: 0.2,
@@ -846,7 +943,7 @@ mod tests {
             },
             mrf[1],
         ];
-        // 0.1 → 0.31 and 0.2 → 0.30: agrees, within noise.
+        // ε = 0.1 → 0.31 and ε = 0.2 → 0.30: in the claimed order for a reward, within noise.
         assert!(eps_claim_section(&close, true).contains("only 0 of the 1 steps"));
         assert!(eps_claim_section(&close, false).contains("does not follow the claim, but none"));
         assert!(eps_claim_section(&mrf[..1], true).contains("at least two ε values"));
