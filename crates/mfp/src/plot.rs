@@ -12,9 +12,10 @@
 //!   distinguishable.
 //! - **Bands.** Mean ± 1 standard error, filled at 20 % opacity under the mean line (the line
 //!   is drawn over every band, so a wide band never hides another method's mean).
-//! - **Axes.** Both ranges cover every point of every band; ticks are "nice" (1, 2 or 5 × 10ᵏ,
-//!   about eight per axis) and the range is widened to whole ticks. A constant series gets a
-//!   range of ±0.5 around its value (±10 % of it when that is larger).
+//! - **Axes.** Both ranges cover every point of every band (the vertical one with a 2 %
+//!   margin, so that a line on a round value is not drawn on the frame); ticks are "nice"
+//!   (1, 2 or 5 × 10ᵏ, about eight per axis) and the range is widened to whole ticks. A
+//!   constant series gets a range of ±0.5 around its value (±10 % of it when that is larger).
 //! - **Text in the PNG.** Drawn with a built-in 5 × 7 bitmap font (digits, upper-case letters
 //!   — lower case is drawn in capitals — and the punctuation of numbers and method names, plus
 //!   `±`, `ε`, `λ`); any other character leaves a blank. At heights of 600 px and more the
@@ -268,7 +269,10 @@ impl Layout {
                 yhi = yhi.max(s.mean[i] + s.stderr[i]);
             }
         }
-        let (x, y) = (Axis::nice(xlo, xhi), Axis::nice(ylo, yhi));
+        // A 2 % margin, so that a curve on a round value (a flat reference at 0.8) is not
+        // drawn on the frame.
+        let pad = 0.02 * (yhi - ylo);
+        let (x, y) = (Axis::nice(xlo, xhi), Axis::nice(ylo - pad, yhi + pad));
         let (width, height) = (f64::from(width), f64::from(height));
         let longest = chart
             .series
@@ -1049,6 +1053,31 @@ mod tests {
         assert_eq!(a.label(0.2), "0.2");
         assert_eq!(a.ticks[1], 0.2);
         assert_eq!(a.label(-0.0), "0.0");
+    }
+
+    #[test]
+    fn a_line_on_a_round_value_is_inside_the_frame() {
+        let c = Chart::new("", "", "")
+            .with_series(Series::new(
+                "a",
+                vec![1.0, 2.0],
+                vec![0.0, 0.5],
+                vec![0.0; 2],
+            ))
+            .with_series(Series::new(
+                "flat",
+                vec![1.0, 2.0],
+                vec![0.8, 0.8],
+                vec![0.0; 2],
+            ));
+        let l = Layout::new(&c, 800, 500, 7.0, 14.0);
+        assert!(
+            l.py(0.8) > l.y0 + 2.0,
+            "0.8 at {} with the top at {}",
+            l.py(0.8),
+            l.y0
+        );
+        assert!(l.py(0.0) < l.y1 - 2.0);
     }
 
     #[test]
