@@ -613,8 +613,43 @@ fn remap(old: &[f64], values: &[f64], new: &[f64], obs_dim: usize, scale: &[f64]
 /// Reusable buffers of the score (no allocation per evaluation once grown).
 #[derive(Debug, Default)]
 struct Scratch {
-    actions: Vec<f64>,
+    actions: CentreActions,
     phi: Vec<f64>,
+}
+
+/// The centres' actions `a_j = π_Θ(c_j)`, and the centres sorted by action: the kernel
+/// vanishes beyond the action width (the trait's contract), so the centres that can meet an
+/// action `a` are one contiguous run of the sorted order, found by binary search.
+#[derive(Debug, Default)]
+struct CentreActions {
+    actions: Vec<f64>,
+    order: Vec<usize>,
+    sorted: Vec<f64>,
+}
+
+impl CentreActions {
+    fn fill(&mut self, dict: &Dictionary, task: &dyn ContinuousTask, theta: &[f64]) {
+        let m = dict.len();
+        self.actions.clear();
+        self.actions
+            .extend((0..m).map(|i| task.action(theta, dict.centre(i))));
+        self.order.clear();
+        self.order.extend(0..m);
+        let actions = &self.actions;
+        self.order
+            .sort_unstable_by(|&a, &b| actions[a].total_cmp(&actions[b]).then(a.cmp(&b)));
+        self.sorted.clear();
+        self.sorted.extend(self.order.iter().map(|&j| actions[j]));
+    }
+
+    /// The centres whose action may lie within `width` of `a` (a slightly wider run, so that
+    /// rounding never drops one; the kernel decides the rest), in increasing action order.
+    fn near(&self, a: f64, width: f64) -> &[usize] {
+        let slack = 1e-9 * (1.0 + a.abs() + width);
+        let lo = self.sorted.partition_point(|&x| x < a - width - slack);
+        let hi = self.sorted.partition_point(|&x| x <= a + width + slack);
+        &self.order[lo..hi.max(lo)]
+    }
 }
 
 /// A dictionary of representative states with the data window's transitions assigned to
@@ -737,26 +772,21 @@ impl Dictionary {
         &self.members[self.offsets[i]..self.offsets[i + 1]]
     }
 
-    fn centre_actions(&self, task: &dyn ContinuousTask, theta: &[f64], out: &mut Vec<f64>) {
-        out.clear();
-        out.extend((0..self.len()).map(|i| task.action(theta, self.centre(i))));
-    }
-
     /// `V_Θ(s) = Σ_j K((s, π_Θ(s)), (c_j, a_j)) w_j`.
     fn value(
         &self,
         task: &dyn ContinuousTask,
         theta: &[f64],
         s: &[f64],
-        actions: &[f64],
+        actions: &CentreActions,
         w: &[f64],
     ) -> f64 {
         let a = task.action(theta, s);
-        let width = task.action_width();
-        // K vanishes beyond the action width (the trait's contract): skip those calls.
-        (0..self.len())
-            .filter(|&j| w[j] != 0.0 && (actions[j] - a).abs() <= width)
-            .map(|j| task.kernel(s, a, self.centre(j), actions[j]) * w[j])
+        actions
+            .near(a, task.action_width())
+            .iter()
+            .filter(|&&j| w[j] != 0.0)
+            .map(|&j| task.kernel(s, a, self.centre(j), actions.actions[j]) * w[j])
             .sum()
     }
 
@@ -767,11 +797,11 @@ impl Dictionary {
         task: &dyn ContinuousTask,
         theta: &[f64],
         i: usize,
-        actions: &[f64],
+        actions: &CentreActions,
         w: &[f64],
         gamma: f64,
     ) -> Option<f64> {
-        let (c, a) = (self.centre(i), actions[i]);
+        let (c, a) = (self.centre(i), actions.actions[i]);
         let width = task.action_width();
         let (mut kept, mut next_value) = (0usize, 0.0);
         for &t in self.members(i) {
@@ -785,9 +815,10 @@ impl Dictionary {
         if kept == 0 {
             return None;
         }
-        let kw: f64 = (0..self.len())
-            .filter(|&j| (actions[j] - a).abs() <= width)
-            .map(|j| task.kernel(c, a, self.centre(j), actions[j]) * w[j])
+        let kw: f64 = actions
+            .near(a, width)
+            .iter()
+            .map(|&j| task.kernel(c, a, self.centre(j), actions.actions[j]) * w[j])
             .sum();
         Some(kw - gamma * next_value / kept as f64)
     }
@@ -808,8 +839,8 @@ impl Dictionary {
                 w.len(),
             ));
         }
-        let mut actions = Vec::new();
-        self.centre_actions(task, theta, &mut actions);
+        let mut actions = CentreActions::default();
+        actions.fill(self, task, theta);
         Ok((0..self.len())
             .map(|i| self.constraint_at(task, theta, i, &actions, w, gamma))
             .collect())
@@ -828,11 +859,11 @@ impl Dictionary {
     ) -> f64 {
         let m = self.len();
         let q_dim = wq.len();
-        self.centre_actions(task, theta, &mut scratch.actions);
+        scratch.actions.fill(self, task, theta);
         scratch.phi.resize(q_dim, 0.0);
         let mut q = 0.0;
         for i in 0..m {
-            task.q_features(self.centre(i), scratch.actions[i], &mut scratch.phi);
+            task.q_features(self.centre(i), scratch.actions.actions[i], &mut scratch.phi);
             q += scratch.phi.iter().zip(wq).map(|(a, b)| a * b).sum::<f64>();
         }
         let mut dual_term = 0.0;
@@ -858,8 +889,9 @@ impl Dictionary {
         rho: f64,
     ) -> Result<Option<DictionaryFit>, SearchError> {
         let m = self.len();
-        let mut actions = Vec::new();
-        self.centre_actions(task, theta, &mut actions);
+        let mut centre_actions = CentreActions::default();
+        centre_actions.fill(self, task, theta);
+        let actions = &centre_actions.actions;
         let width = task.action_width();
         // The Gram K_Θ, evaluated on one triangle (the kernel is symmetric by contract).
         let mut gram = Mat::<f64>::zeros(m, m);
@@ -891,10 +923,8 @@ impl Dictionary {
                 if !self.data.terminal[t] {
                     let s = self.data.next_state(t);
                     let u = task.action(theta, s);
-                    for (j, v) in next_row.iter_mut().enumerate() {
-                        if (actions[j] - u).abs() <= width {
-                            *v += task.kernel(s, u, self.centre(j), actions[j]);
-                        }
+                    for &j in centre_actions.near(u, width) {
+                        next_row[j] += task.kernel(s, u, self.centre(j), actions[j]);
                     }
                 }
             }
