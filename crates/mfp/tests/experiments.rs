@@ -15,6 +15,15 @@ fn mfp(args: &[&str]) -> Output {
         .expect("the mfp binary runs")
 }
 
+/// `mfp` with rayon's pool at `threads` threads.
+fn mfp_threads(args: &[&str], threads: usize) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_mfp"))
+        .args(args)
+        .env("RAYON_NUM_THREADS", threads.to_string())
+        .output()
+        .expect("the mfp binary runs")
+}
+
 fn last_json(out: &Output) -> Value {
     assert!(
         out.status.success(),
@@ -104,8 +113,13 @@ fn cartpole_json_contract_and_reproducibility() {
         .as_array()
         .unwrap();
     assert!(r.iter().all(|y| y == &r[0]));
-    let again = last_json(&mfp(&args));
-    assert_eq!(first, again, "the same seed gives the same JSON");
+    // Trials run in parallel: one thread or three, the same numbers.
+    let again = last_json(&mfp_threads(&args, 1));
+    assert_eq!(
+        first, again,
+        "the same seed gives the same JSON on one thread"
+    );
+    assert_eq!(first, last_json(&mfp_threads(&args, 3)), "and on three");
 }
 
 fn read(path: &Path) -> String {
@@ -274,8 +288,8 @@ fn gridworld_json_contract_out_and_reproducibility() {
     check_contract(&v, "gridworld", 2, 6, "mean_regret", &names, (-1e-9, 10.0));
     assert_eq!(
         v,
-        last_json(&mfp(&args)),
-        "the same seed gives the same JSON"
+        last_json(&mfp_threads(&args, 1)),
+        "the same seed gives the same JSON, whatever the thread count"
     );
 
     let mut with_out: Vec<&str> = args.to_vec();
