@@ -18,7 +18,7 @@
 //!   constant series gets a range of ±0.5 around its value (±10 % of it when that is larger).
 //! - **Text in the PNG.** Drawn with a built-in 5 × 7 bitmap font (digits, upper-case letters
 //!   — lower case is drawn in capitals — and the punctuation of numbers and method names, plus
-//!   `±`, `ε`, `λ`); any other character leaves a blank. At heights of 600 px and more the
+//!   `±`, `×`, `ε`, `λ`); any other character leaves a blank. At heights of 600 px and more the
 //!   glyphs are doubled. The SVG keeps the exact text in a sans-serif font.
 //! - **Errors, not panics.** A chart with no series, a series with no points, arrays of
 //!   different lengths, a negative standard error or any non-finite number is a [`PlotError`].
@@ -819,7 +819,7 @@ fn glyph(ch: char) -> Option<&'static [u8; 7]> {
 }
 
 /// The built-in font, sorted by character.
-const FONT: [(char, [u8; 7]); 57] = [
+const FONT: [(char, [u8; 7]); 58] = [
     ('#', [0x0a, 0x0a, 0x1f, 0x0a, 0x1f, 0x0a, 0x0a]),
     ('%', [0x18, 0x19, 0x02, 0x04, 0x08, 0x13, 0x03]),
     ('\'', [0x04, 0x04, 0x08, 0x00, 0x00, 0x00, 0x00]),
@@ -875,6 +875,7 @@ const FONT: [(char, [u8; 7]); 57] = [
     (']', [0x0e, 0x02, 0x02, 0x02, 0x02, 0x02, 0x0e]),
     ('_', [0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x1f]),
     ('±', [0x04, 0x04, 0x1f, 0x04, 0x04, 0x00, 0x1f]),
+    ('×', [0x00, 0x11, 0x0a, 0x04, 0x0a, 0x11, 0x00]),
     ('ε', [0x00, 0x00, 0x0e, 0x10, 0x1c, 0x10, 0x0e]),
     ('λ', [0x10, 0x08, 0x04, 0x0c, 0x12, 0x11, 0x00]),
 ];
@@ -1083,7 +1084,7 @@ mod tests {
     #[test]
     fn font_is_sorted_and_covers_numbers() {
         assert!(FONT.windows(2).all(|w| w[0].0 < w[1].0));
-        for ch in "0123456789.-+abcxyzε±".chars() {
+        for ch in "0123456789.-+abcxyzε±×".chars() {
             assert!(glyph(ch).is_some(), "{ch}");
         }
         assert!(glyph('€').is_none());
