@@ -72,9 +72,10 @@
 //!   when any segment has friction). A NaN force is applied as 0 (the plant's `step` cannot
 //!   fail; [`CartPoleEnv`] rejects it as an invalid action).
 //! - **Termination and reward**: a sub-step that ends with `|x| ≥ track_half_length` ends the
-//!   control step and the episode there (`terminated`, reward 0 for that step, the returned
-//!   state is the one at the limit). Otherwise the reward is 1 when the resulting state has
-//!   the pendulum above the horizon, `−cos θ > 0`, and 0 else.
+//!   control step and the episode there (`terminated`, reward 0 for that step; the returned
+//!   state is the one at the end of that sub-step, at most `h |ẋ|` past the limit). Otherwise
+//!   the reward is 1 when the resulting state has the pendulum above the horizon,
+//!   `−cos θ > 0`, and 0 else.
 //! - **Reference controller** ([`ReferenceController`]), for scale. Away from the top it pumps
 //!   energy into the pendulum, `u = k_e (E* − E_p) · (−sign(θ̇ cos θ))`, `k_e` = 6 N/J, with
 //!   the pendulum's energy in the cart's frame `E_p = ½ m l² θ̇² − m g l cos θ`
@@ -535,7 +536,8 @@ impl CartPoleState {
 /// The outcome of one control step of [`CartPoleSwingUp::step`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CartPoleStep {
-    /// The state after the step (at the track limit if it terminated).
+    /// The state after the step (if it terminated: at the end of the sub-step that reached the
+    /// track limit, at most `h |ẋ|` beyond it).
     pub state: CartPoleState,
     /// 1 if the step did not terminate and the resulting pendulum is above the horizon
     /// (`−cos θ > 0`), else 0.
