@@ -47,7 +47,10 @@
 //!    policy on the new data, `λ ← S_{η_k ε}(λ − η_k (f̂ − R̂))`, where `f̂ − R̂` is the fit's
 //!    residual at the centres with kept transitions (`R̂_i` the mean reward of c_i's kept
 //!    transitions) and 0 elsewhere (no constraint), and `η_k = η₀ / (k + 1)^κ` (`lambda_step`,
-//!    `lambda_decay`). Then w ← those weights for the next episode's score.
+//!    `lambda_decay`). Then w ← those weights for the next episode's score. The episode's
+//!    record carries this fit's error per transition (`bellman_error`), `‖λ‖₁` after the step,
+//!    the number of candidates drawn and discarded, and the acceptance rate over all the
+//!    episode's chains (the sampling and the adaptation steps).
 //! 6. **Cool**: `τ ← max(cooling · τ, ε_τ)`. One temperature for the whole policy (§3.4: the
 //!    policy is stationary, there is no per-step distribution).
 //!
@@ -401,9 +404,14 @@ impl ContinuousSearch for EpisodicMrfSearch {
                         |_, _| {},
                     )?;
                     scale = chain.scale;
-                    let steps = p.mh_steps + p.mh_adaptation_steps;
-                    accepted += chain.acceptance * steps as f64;
-                    proposed += steps;
+                    // Accepted moves of both phases (the rates are per phase).
+                    if p.mh_steps > 0 {
+                        accepted += chain.acceptance * p.mh_steps as f64;
+                    }
+                    if p.mh_adaptation_steps > 0 {
+                        accepted += chain.adaptation_acceptance * p.mh_adaptation_steps as f64;
+                    }
+                    proposed += p.mh_steps + p.mh_adaptation_steps;
                     if p.values_only {
                         chosen = Some(chain.last);
                         break;

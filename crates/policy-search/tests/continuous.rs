@@ -199,6 +199,9 @@ fn records_carry_the_diagnostics() {
         assert!(r.lambda_norm.unwrap() >= 0.0);
         // Episode 0 executes Θ₀ without sampling.
         assert_eq!(r.acceptance.is_none(), k == 0);
+        if let Some(a) = r.acceptance {
+            assert!((0.0..=1.0).contains(&a), "acceptance {a}");
+        }
     }
     // τ cools geometrically down to ε_τ.
     let p = small();
