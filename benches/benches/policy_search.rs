@@ -5,15 +5,21 @@
 //!   thread. Criterion reports elements per second: episodes per second. The budget
 //!   is 50 trials × 200 episodes in under 10 minutes on 2 cores, i.e. at least ≈ 33 episodes
 //!   per second per core, all methods included; the baselines should use a small part of it.
+//! - `policy_search/mrf_trial200/<method>`: the same for Algorithm 1 (`EpisodicMrfSearch` at
+//!   its default ε) and its λ = 0 comparison (`values-only`), the costly methods of the run.
+//! - `policy_search/tabular100/<family>/<method>`: one trial of 100 episodes of the tabular
+//!   Algorithm 1 (`TabularMrfSearch`, ε = 0.08, the best of its measurement) and values-only on an 8 × 8 grid of each
+//!   gridworld family (`mfp gridworld`'s default size and budget).
 //! - `policy_search/curve/50x200`: the learning curve, AUC, end level and episodes-to-reach of
 //!   50 trials × 200 episodes (the statistics of the report).
 
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use envs::{CartPoleSwingUp, PolicyFeatures};
+use envs::{CartPoleSwingUp, GridFamilyParams, PolicyFeatures};
 use policy_search::{
-    CartPoleTask, Cem, CemParams, ContinuousSearch, LearningCurve, Power, PowerParams,
+    CartPoleTask, Cem, CemParams, ContinuousSearch, EpisodicMrfSearch, LearningCurve,
+    MrfSearchParams, Power, PowerParams, TabularMrfSearch, TabularSearchParams,
 };
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
@@ -42,6 +48,68 @@ fn trials(c: &mut Criterion) {
     group.finish();
 }
 
+fn mrf_trials(c: &mut Criterion) {
+    let task = CartPoleTask::new(CartPoleSwingUp::new(), PolicyFeatures::Paper);
+    let mrf = EpisodicMrfSearch::new(MrfSearchParams::default().check().expect("valid defaults"));
+    let values = EpisodicMrfSearch::new(
+        MrfSearchParams::default()
+            .values_only()
+            .check()
+            .expect("valid defaults"),
+    );
+    let mut group = c.benchmark_group("policy_search/mrf_trial200");
+    group.throughput(Throughput::Elements(EPISODES as u64));
+    group.sample_size(10);
+    for method in [&mrf as &dyn ContinuousSearch, &values] {
+        let mut seed = 0;
+        group.bench_function(method.name(), |b| {
+            b.iter(|| {
+                seed += 1;
+                method
+                    .run_trial(black_box(&task), EPISODES, seed, &mut ())
+                    .expect("a trial on a valid task")
+                    .len()
+            })
+        });
+    }
+    group.finish();
+}
+
+fn tabular_trials(c: &mut Criterion) {
+    const GRID_EPISODES: usize = 100;
+    let mut group = c.benchmark_group("policy_search/tabular100");
+    group.throughput(Throughput::Elements(GRID_EPISODES as u64));
+    group.sample_size(10);
+    for (family, params) in [
+        ("smooth", GridFamilyParams::smooth(8, 8)),
+        ("nonsmooth", GridFamilyParams::rough(8, 8)),
+    ] {
+        let grid = params
+            .check()
+            .expect("valid family")
+            .sample(&mut ChaCha8Rng::seed_from_u64(3))
+            .expect("a grid");
+        let kernel = grid.kernel();
+        for params in [
+            TabularSearchParams::new(0.08),
+            TabularSearchParams::values_only(),
+        ] {
+            let search = TabularMrfSearch::new(params.check().expect("valid defaults"));
+            let mut seed = 0;
+            group.bench_function(format!("{family}/{}", search.name()), |b| {
+                b.iter(|| {
+                    seed += 1;
+                    search
+                        .run_trial(black_box(grid.mdp()), &kernel, GRID_EPISODES, seed, &mut ())
+                        .expect("a trial on a valid grid")
+                        .len()
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
 fn curve(c: &mut Criterion) {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     // Reward-per-step-like series: multiples of 1/50 rising with the episode.
@@ -66,5 +134,5 @@ fn curve(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, trials, curve);
+criterion_group!(benches, trials, mrf_trials, tabular_trials, curve);
 criterion_main!(benches);
