@@ -717,6 +717,10 @@ pub fn eps_claim_section(mrf: &[MrfEntry<'_>], higher_is_better: bool) -> String
         "The measured ordering agrees with the claim, and every step between neighbouring ε \
          values is a clear difference."
             .to_string()
+    } else if monotone && clear == 0 {
+        "No step between neighbouring ε values is a clear difference: the measurements neither \
+         support nor contradict the claim."
+            .to_string()
     } else if monotone {
         format!(
             "The measured ordering agrees with the claim, but only {clear} of the {n} steps \
@@ -944,7 +948,7 @@ mod tests {
             mrf[1],
         ];
         // ε = 0.1 → 0.31 and ε = 0.2 → 0.30: in the claimed order for a reward, within noise.
-        assert!(eps_claim_section(&close, true).contains("only 0 of the 1 steps"));
+        assert!(eps_claim_section(&close, true).contains("neither support nor contradict"));
         assert!(eps_claim_section(&close, false).contains("does not follow the claim, but none"));
         assert!(eps_claim_section(&mrf[..1], true).contains("at least two ε values"));
         assert!(prior_section(&[], ("values-only", &base), true, "x").contains("No MRF method"));
