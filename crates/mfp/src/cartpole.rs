@@ -282,7 +282,7 @@ pub fn cartpole(opts: &CartpoleOptions) -> Result<CartpoleResult, CliError> {
                 (Runner::Search(Box::new(s)), format!("{p:?}"))
             }
             Method::ValuesOnly => {
-                let p = MrfSearchParams::new().values_only();
+                let p = MrfSearchParams::values_only_defaults();
                 let s = EpisodicMrfSearch::new(p.check()?);
                 (Runner::Search(Box::new(s)), format!("{p:?}"))
             }

@@ -89,21 +89,108 @@
 //!
 //! # Defaults and how they were tuned
 //!
-//! τ₀ = 10⁻³, cooling 0.97, ε_τ = 10⁻⁴, ε = 0.1, γ = 0.95, η₀ = 1, κ = 0.5, ρ = 0.1, m = 100,
-//! refresh every 10 episodes, a window of 20 episodes, 10 + 20 MH steps per candidate
-//! (target acceptance 0.3, initial scale 1, largest scale 4), 5 candidates, LSTD ridge 10⁻³.
-//! The budget: twelve configurations, each run for 100 episodes on two seeds (100 and 101,
-//! apart from the seeds reported) with ε = 0.1 and with λ = 0, on the default plant and the
-//! paper's features; the configuration with the highest mean (over both methods) of the last
-//! 20 episodes' reward per step was kept. From a first guess (τ₀ = 0.5, ε_τ = 0.02, 10 + 20
-//! MH steps, m = 100, largest scale 4, γ = 0.95) the runs varied τ₀ ∈ {0.1, 0.02, 0.005,
-//! 0.001} (ε_τ = τ₀/10), 5 + 10 and 10 + 40 MH steps, m = 60, largest scale 1, γ = 0.98, and,
-//! at τ₀ = 0.001, 10 + 40 steps and largest scale 8. τ₀ = 10⁻³ with the rest of the first
-//! guess was best (0.11 with ε = 0.1, 0.07 with λ = 0); its two variants gave 0.003 / 0.000
-//! and 0.07 / 0.05, and every configuration with τ₀ ≥ 0.005 at most 0.01. The swing-up's
-//! reward is sparse, so the mean Q̂ of nearby Θ differ by a few thousandths, and a larger τ
-//! makes the chain a random walk (acceptance 0.99). The tuning
-//! signal is weak (two seeds, mostly zero reward); treat the defaults as a starting point.
+//! Defaults ([`MrfSearchParams::default`]): τ₀ = 10⁻³, cooling 0.99, ε_τ = 10⁻⁴ (not reached
+//! within 200 episodes: 10⁻³ · 0.99²⁰⁰ ≈ 1.3 · 10⁻⁴), ε = 0.1, γ = 0.95, η₀ = 1, κ = 0.5,
+//! ρ = 0.1, m = 100, refresh every 10 episodes, a window of 20 episodes, 10 + 20 MH steps per
+//! candidate (target acceptance 0.3, initial scale 1, largest scale 4), 5 candidates, LSTD
+//! ridge 10⁻³. The λ = 0 comparison has its own ([`MrfSearchParams::values_only_defaults`]):
+//! the same with cooling 0.97 and m = 200 (what its own tuning chose; λ, ρ, ε and the
+//! candidates play no part in it).
+//!
+//! **Protocol**, the baselines' (the module docs of [`crate::Cem`], "Tuning") for each of Algorithm 1 at
+//! ε = 0.1 and values-only separately: the cart-pole task ([`crate::CartPoleTask`], default
+//! plant, the paper's features); a configuration's score is the mean over 10 trials of the
+//! mean reward per step of the last 20 of 200 episodes, trial seeds `episode_seed(1000, i)`
+//! (the report's are `episode_seed(0, i)`); 60 distinct configurations per method in three
+//! rounds (one parameter at a time from the previous defaults; a grid over the parameters
+//! that helped; a refinement), then the four best rescored on 40 fresh trials (seeds
+//! `episode_seed(2000, i)`), the defaults being the best rescored. Rounds 2 of both methods
+//! repeated a few round-1 configurations (grid corners equal to a round-1 point, or ε_τ below
+//! a τ that never reaches it); those are not counted, and round 3 was lengthened to make up 60
+//! distinct ones (Algorithm 1: 24 + 18 + 18, values-only: 24 + 23 + 13). Before, the defaults
+//! came from 12 configurations × 2 seeds × 100 episodes (cooling 0.97, otherwise as now).
+//!
+//! Scores (10 trials; standard errors 0.01–0.05, typically 0.03), each configuration given by
+//! its changes from the previous defaults (cooling 0.97, m = 100, …); a τ₀ written alone keeps
+//! ε_τ = 10⁻⁴, `τ₀ a/b` means τ₀ = a, ε_τ = b; `W` window, `MH a+s` adaptation + sampling
+//! steps, `σ₀`, `σ_max` the initial and largest proposal scale, `C` candidates, `r` LSTD ridge:
+//!
+//! ```text
+//! Algorithm 1, ε = 0.1
+//! round 1: previous defaults .083 | τ₀ 3e-4/3e-5 .105 | τ₀ 3e-3/3e-4 .096 | cooling 0.9 .094
+//!   cooling 0.99 .135 | ε_τ 1e-5 .106 | η₀ 0.1 .064 | η₀ 10 .088 | κ 0 .043 | κ 1 .094
+//!   ρ 0.01 .106 | ρ 1 .125 | m 50 .079 | m 200 .079 | W 10 .117 | W 40 .064 | MH 5+10 .033
+//!   MH 10+40 .009 | σ₀ 0.3 .042 | σ₀ 3 .099 | σ_max 8 .058 | C 2 .072 | γ 0.99 .110 | r 0.1 .050
+//! round 2 (grid cooling {0.97, 0.99} × ρ {0.1, 1} × W {10, 20} × γ {0.95, 0.99}, new corners):
+//!   W 10 γ .99 .073 | ρ 1 W 10 .072 | ρ 1 W 10 γ .99 .115 | ρ 1 γ .99 .077
+//!   c .99 W 10 .059 | c .99 W 10 γ .99 .137 | c .99 γ .99 .038 | c .99 ρ 1 W 10 .071
+//!   c .99 ρ 1 W 10 γ .99 .043 | c .99 ρ 1 .070 | c .99 ρ 1 γ .99 .069
+//!   and: cooling 0.995 .127 | ρ 3 .102 | c .99 τ₀ 3e-4/3e-5 .083 | η₀ 3 .132 | κ 0.75 .077
+//!   MH 20+20 .085 | C 10 .092
+//! round 3 (around cooling 0.99): c .99 η₀ 3 .085 | c .99 η₀ 3 W 10 γ .99 .059
+//!   c .995 η₀ 3 .116 | c .98 .088 | c .98 η₀ 3 .125 | c .99 W 15 .075 | c .99 W 10 γ .98 .070
+//!   c .99 γ .98 .124 | c .99 ρ 0.3 .067 | c .99 τ₀ 2e-3 .067 | c .99 σ₀ 2 .078
+//!   c .99 η₀ 10 .063 | c .99 C 10 .085 | c .995 W 10 γ .99 .109 | c .99 m 75 .114
+//!   c .99 η₀ 2 .094 | c .99 σ_max 3 .071 | c .99 τ₀ 5e-4/5e-5 .043
+//! rescored (40 trials): cooling 0.99 0.093 ± 0.015 (chosen) | cooling 0.995 0.081 ± 0.020
+//!   c .99 W 10 γ .99 0.063 ± 0.015 | η₀ 3 0.062 ± 0.013 | [previous defaults 0.046 ± 0.009]
+//!
+//! values-only
+//! round 1: previous defaults .099 | τ₀ 1e-4/1e-5 .062 | τ₀ 3e-4/3e-5 .102 | τ₀ 3e-3/3e-4 .105
+//!   τ₀ 1e-2/1e-3 .092 | cooling 0.9 .080 | cooling 0.99 .114 | ε_τ 1e-5 .083 | m 25 .053
+//!   m 50 .071 | m 200 .133 | W 5 .035 | W 10 .108 | W 40 .070 | MH 5+10 .065 | MH 10+40 .047
+//!   σ₀ 0.3 .082 | σ₀ 3 .075 | σ_max 2 .056 | σ_max 8 .092 | γ 0.9 .046 | γ 0.99 .069
+//!   r 1e-5 .056 | r 0.1 .075
+//! round 2 (grid m {200, 400} × cooling {0.97, 0.99} × W {10, 20} × τ₀ {1e-3/1e-4, τ₀'},
+//!   τ₀' = τ₀ 3e-3/3e-4, new corners): m 200 W 10 .082 | m 200 W 10 τ₀' .095 | m 200 τ₀' .096 | m 200 c .99 W 10 .093
+//!   m 200 c .99 W 10 τ₀' .061 | m 200 c .99 .052 | m 200 c .99 τ₀' .124 | m 400 W 10 .076
+//!   m 400 W 10 τ₀' .102 | m 400 .078 | m 400 τ₀' .135 | m 400 c .99 W 10 .095
+//!   m 400 c .99 W 10 τ₀' .088 | m 400 c .99 .067 | m 400 c .99 τ₀' .081
+//!   and: m 300 .094 | m 200 c .995 .080 | m 200 MH 10+10 .038 | m 200 MH 20+20 .075
+//!   m 200 σ_max 8 .083 | m 200 γ .98 .068 | m 200 ε_τ 3e-4 .111 | m 200 r 1e-2 .086
+//! round 3: m 400 τ₀' c .98 .101 | m 300 τ₀' .086 | m 400 τ₀ 1e-2/1e-3 .081
+//!   m 400 τ₀ 3e-3/1e-3 .117 | m 200 ε_τ 3e-4 c .98 .088 | m 200 W 15 .088 | m 400 τ₀' W 15 .061
+//!   m 400 τ₀' W 30 .082 | m 200 σ_max 3 .080 | m 200 MH 5+20 .063 | m 200 γ .97 .082
+//!   m 200 τ₀ 2e-3/2e-4 .099 | m 200 c .98 τ₀' .115
+//! rescored (40 trials): m 200 0.079 ± 0.016 (chosen) | m 400 τ₀' 0.068 ± 0.014
+//!   m 400 τ₀ 3e-3/1e-3 0.064 ± 0.013 | m 200 c .99 τ₀' 0.053 ± 0.010
+//!   [previous defaults 0.076 ± 0.013]
+//! ```
+//!
+//! The rescoring shows the winner's curse of a best-of-60 on scores this noisy (every
+//! rescored mean is below its 10-trial score). For Algorithm 1 the slower cooling is a real
+//! gain (0.093 ± 0.015 against the previous defaults' 0.046 ± 0.009 on the same 40 trials);
+//! for values-only the choice of m = 200 over m = 100 is within the noise (0.079 ± 0.016
+//! against 0.076 ± 0.013). On the same fresh trials Algorithm 1 at its defaults is ahead of
+//! values-only at its own by 0.014, also within the noise.
+//!
+//! One-at-a-time sensitivity of Algorithm 1 (ε = 0.1; 10-trial scores from the rounds above):
+//! the score when one parameter leaves the chosen defaults (0.135 on these trials), and, for
+//! the parameters not varied around them, when it left the previous defaults (0.083):
+//!
+//! ```text
+//! parameter       from the chosen defaults (0.135)           from the previous (0.083)
+//! cooling         0.97 .083, 0.98 .088, 0.995 .127           0.9 .094
+//! τ₀ (ε_τ)        3e-4/3e-5 .083, 5e-4/5e-5 .043, 2e-3 .067  3e-4 .105, 3e-3 .096
+//! η₀              2 .094, 3 .085, 10 .063                    0.1 .064, 3 .132, 10 .088
+//! κ               –                                          0 .043, 0.75 .077, 1 .094
+//! ρ               0.3 .067, 1 .070                           0.01 .106, 1 .125, 3 .102
+//! m               75 .114                                    50 .079, 200 .079
+//! window          10 .059, 15 .075                           10 .117, 40 .064
+//! γ               0.98 .124, 0.99 .038                       0.99 .110
+//! MH steps        –                                          5+10 .033, 10+40 .009, 20+20 .085
+//! σ₀ / σ_max      σ₀ 2 .078, σ_max 3 .071                    σ₀ 0.3 .042, 3 .099; σ_max 8 .058
+//! candidates      10 .085                                    2 .072, 10 .092
+//! LSTD ridge      –                                          0.1 .050
+//! ```
+//!
+//! What stands out beyond the noise: the MH chain length (both shorter and longer chains are
+//! much worse; the candidate is the chain's last state, so the length sets how far Θ can move
+//! in an episode), a small initial proposal scale, κ = 0 (a constant dual step) and a large
+//! LSTD ridge. Interactions are strong on this noise (γ = 0.99 helps at a window of 10 and
+//! hurts at 20), so the table is a guide, not a model.
+//! The harness is the ignored test `cartpole_mrf_tuning` of `tests/continuous.rs` (its knobs
+//! are changes from the current defaults: prefix `cooling=0.97` to reproduce the rows above).
 //!
 //! # Cost
 //!
@@ -181,7 +268,7 @@ impl Default for MrfSearchParams {
     fn default() -> Self {
         MrfSearchParams {
             tau0: 1e-3,
-            cooling: 0.97,
+            cooling: 0.99,
             tau_min: 1e-4,
             eps: 0.1,
             gamma: 0.95,
@@ -215,7 +302,20 @@ impl MrfSearchParams {
         self
     }
 
-    /// The λ = 0 comparison of the paper: λ pinned to 0, no discard test.
+    /// The defaults of the λ = 0 comparison, from its own tuning (module docs, "Defaults and
+    /// how they were tuned"): [`MrfSearchParams::default`] with cooling 0.97, m = 200 and
+    /// `values_only` set.
+    pub fn values_only_defaults() -> Self {
+        MrfSearchParams {
+            cooling: 0.97,
+            dictionary_size: 200,
+            values_only: true,
+            ..Self::default()
+        }
+    }
+
+    /// The λ = 0 comparison of the paper: λ pinned to 0, no discard test; the other fields are
+    /// kept (its tuned defaults are [`MrfSearchParams::values_only_defaults`]).
     pub fn values_only(mut self) -> Self {
         self.values_only = true;
         self

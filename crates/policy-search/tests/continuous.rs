@@ -169,6 +169,20 @@ fn names() {
     assert_eq!(name(small().eps(0.1)), "mrf-eps-0.1");
     assert_eq!(name(small().eps(1.0)), "mrf-eps-1");
     assert_eq!(name(small().values_only()), "values-only");
+    assert_eq!(name(MrfSearchParams::values_only_defaults()), "values-only");
+}
+
+/// The values-only defaults are the documented changes of the defaults, nothing else.
+#[test]
+fn values_only_defaults_change_cooling_and_m_only() {
+    let vo = MrfSearchParams::values_only_defaults();
+    let expected = MrfSearchParams {
+        cooling: 0.97,
+        dictionary_size: 200,
+        ..MrfSearchParams::default().values_only()
+    };
+    assert_eq!(vo, expected);
+    assert!(vo.check().is_ok());
 }
 
 #[test]
@@ -508,7 +522,8 @@ mod cartpole {
     /// The Figure 1 measurement at a reduced scale (`cargo test --release -p policy-search
     /// --test integration cartpole_figure1 -- --ignored --nocapture`; `MFP_EPISODES`,
     /// `MFP_SEEDS`, `MFP_EPS` override the defaults). Prints, per method, the mean reward per
-    /// step of the last 20 episodes (mean ± standard error over seeds) and the time per episode.
+    /// step of the last 20 episodes (mean ± standard error over seeds) and the time per episode;
+    /// values-only runs at [`MrfSearchParams::values_only_defaults`]. `MFP_SET` applies knobs.
     #[test]
     #[ignore]
     fn cartpole_figure1() {
@@ -526,28 +541,12 @@ mod cartpole {
         };
         let task = CartPoleTask::new(CartPoleSwingUp::new(), features);
         // Tuning knobs: `MFP_SET="tau0=0.1,cooling=0.98,..."` over the defaults.
+        // Values-only starts from its own defaults; the knobs apply to both.
         let mut base = MrfSearchParams::new();
+        let mut values_only = MrfSearchParams::values_only_defaults();
         for kv in var("MFP_SET", "").split(',').filter(|s| !s.is_empty()) {
-            let (k, v) = kv.split_once('=').unwrap();
-            let f: f64 = v.parse().unwrap();
-            match k {
-                "tau0" => base.tau0 = f,
-                "cooling" => base.cooling = f,
-                "tau_min" => base.tau_min = f,
-                "gamma" => base.gamma = f,
-                "lambda_step" => base.lambda_step = f,
-                "rho" => base.rho = f,
-                "m" => base.dictionary_size = f as usize,
-                "window" => base.window = f as usize,
-                "mh" => base.mh_steps = f as usize,
-                "adapt" => base.mh_adaptation_steps = f as usize,
-                "scale" => base.initial_scale = f,
-                "max_scale" => base.max_scale = f,
-                "candidates" => base.max_candidates = f as usize,
-                "refresh" => base.refresh_every = f as usize,
-                "accept" => base.target_acceptance = f,
-                _ => panic!("unknown knob {k}"),
-            }
+            set_knob(&mut base, kv);
+            set_knob(&mut values_only, kv);
         }
         let mut methods: Vec<Box<dyn ContinuousSearch>> = eps
             .iter()
@@ -558,7 +557,7 @@ mod cartpole {
             })
             .collect();
         methods.push(Box::new(EpisodicMrfSearch::new(
-            base.values_only().check().unwrap(),
+            values_only.check().unwrap(),
         )));
         if var("MFP_CEM", "0") == "1" {
             methods.push(Box::new(Cem::new(CemParams::default().check().unwrap())));
@@ -617,5 +616,86 @@ mod cartpole {
                 1e3 * cpu / (n * episodes as f64),
             );
         }
+    }
+
+    /// Sets one hyper-parameter of `p` from `"key=value"` (the knobs of the measurements).
+    fn set_knob(p: &mut MrfSearchParams, kv: &str) {
+        let (k, v) = kv.split_once('=').unwrap();
+        let f: f64 = v.parse().unwrap();
+        match k {
+            "tau0" => p.tau0 = f,
+            "cooling" => p.cooling = f,
+            "tau_min" => p.tau_min = f,
+            "eps" => p.eps = f,
+            "gamma" => p.gamma = f,
+            "lambda_step" => p.lambda_step = f,
+            "lambda_decay" => p.lambda_decay = f,
+            "rho" => p.rho = f,
+            "m" => p.dictionary_size = f as usize,
+            "window" => p.window = f as usize,
+            "mh" => p.mh_steps = f as usize,
+            "adapt" => p.mh_adaptation_steps = f as usize,
+            "scale" => p.initial_scale = f,
+            "max_scale" => p.max_scale = f,
+            "candidates" => p.max_candidates = f as usize,
+            "refresh" => p.refresh_every = f as usize,
+            "accept" => p.target_acceptance = f,
+            "ridge" => p.lstd_ridge = f,
+            "values_only" => p.values_only = f != 0.0,
+            _ => panic!("unknown knob {k}"),
+        }
+    }
+
+    /// The tuning harness of the module docs of `continuous.rs` ("Defaults and how they were
+    /// tuned"), the protocol of the baselines' `cartpole_tuning`: every configuration of
+    /// `MFP_CONFIGS` (`;`-separated, each a `,`-separated list of knobs over the defaults, e.g.
+    /// `"tau0=3e-3,tau_min=3e-4;values_only=1,m=50"`) runs `MFP_TRIALS` (10) trials of
+    /// `MFP_EPISODES` (200) episodes with trial seeds `episode_seed(MFP_SEED0, i)` (1000: the
+    /// tuning seeds, never the report's 0), on the default plant and the paper's features.
+    /// The knobs are changes from the current [`MrfSearchParams::default`] (`values_only=1`
+    /// sets only the flag); the tables of the module docs list changes from the previous
+    /// defaults, which differ from the current ones in `cooling=0.97` alone.
+    /// Prints per configuration the mean ± standard error over trials of the mean reward per
+    /// step of the last 20 episodes and the time per episode. Configurations and their trials
+    /// run in parallel (rayon); every trial is sequential, so the scores do not depend on the
+    /// thread count. `cargo test --release -p policy-search --test integration
+    /// cartpole_mrf_tuning -- --ignored --nocapture`.
+    #[test]
+    #[ignore = "a measurement, run by hand in release"]
+    fn cartpole_mrf_tuning() {
+        let var = |name: &str, default: &str| std::env::var(name).unwrap_or(default.into());
+        let episodes: usize = var("MFP_EPISODES", "200").parse().unwrap();
+        let trials: u64 = var("MFP_TRIALS", "10").parse().unwrap();
+        let seed0: u64 = var("MFP_SEED0", "1000").parse().unwrap();
+        let configs: Vec<String> = var("MFP_CONFIGS", "")
+            .split(';')
+            .map(|c| c.trim().to_string())
+            .collect();
+        let task = CartPoleTask::new(CartPoleSwingUp::new(), PolicyFeatures::Paper);
+        configs.par_iter().enumerate().for_each(|(i, config)| {
+            let mut p = MrfSearchParams::new();
+            for kv in config.split(',').filter(|s| !s.is_empty()) {
+                set_knob(&mut p, kv);
+            }
+            let search = EpisodicMrfSearch::new(p.check().unwrap());
+            let start = std::time::Instant::now();
+            let last: Vec<f64> = (0..trials)
+                .into_par_iter()
+                .map(|t| {
+                    let seed = rl_core::episode_seed(seed0, t);
+                    let records = search.run_trial(&task, episodes, seed, &mut ()).unwrap();
+                    let tail = &records[episodes.saturating_sub(20)..];
+                    tail.iter().map(|r| r.reward_per_step).sum::<f64>() / tail.len() as f64
+                })
+                .collect();
+            let n = last.len() as f64;
+            let mean = last.iter().sum::<f64>() / n;
+            let se = (last.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt();
+            println!(
+                "config {i:>2} [{}] {config:<40} last20 {mean:.4} ± {se:.4}  ({:.1} s wall)",
+                search.name(),
+                start.elapsed().as_secs_f64(),
+            );
+        });
     }
 }
