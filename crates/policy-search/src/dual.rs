@@ -107,7 +107,11 @@ mod tests {
                 .map(|k| k as f64 * 1e-4)
                 .min_by(|a, b| objective(*a).total_cmp(&objective(*b)))
                 .unwrap();
-            assert!((lambda[i] - best).abs() <= 1e-4, "{i}: {} vs {best}", lambda[i]);
+            assert!(
+                (lambda[i] - best).abs() <= 1e-4,
+                "{i}: {} vs {best}",
+                lambda[i]
+            );
         }
     }
 

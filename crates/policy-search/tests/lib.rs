@@ -1,7 +1,7 @@
 //! Integration tests of `policy-search`.
+mod baselines;
 mod continuous;
 mod mh;
-mod baselines;
 mod trials;
 
 mod mrf_policy;
