@@ -122,6 +122,12 @@ use crate::error::EnvError;
 /// Number of friction segments of the track.
 pub const NUM_SEGMENTS: usize = 10;
 
+/// Length of an observation `[x, ẋ, cos θ, sin θ, θ̇]`.
+pub const OBS_DIM: usize = 5;
+
+/// An observation `[x, ẋ, cos θ, sin θ, θ̇]`.
+pub type Observation = [f64; OBS_DIM];
+
 /// Default number of RK4 sub-steps per control step (see the module docs).
 pub const DEFAULT_SUBSTEPS: usize = 10;
 
@@ -627,7 +633,7 @@ impl CartPoleSwingUp {
     }
 
     /// The observation `[x, ẋ, cos θ, sin θ, θ̇]`.
-    pub fn observe(&self, state: &CartPoleState) -> [f64; 5] {
+    pub fn observe(&self, state: &CartPoleState) -> Observation {
         let (s, c) = state.theta.sin_cos();
         [state.x, state.x_dot, c, s, state.theta_dot]
     }
@@ -977,7 +983,7 @@ fn locate(g: &impl Fn(f64) -> f64, mut a: f64, mut ga: f64, mut b: f64, mut gb: 
 
 /// `θ` wrapped to `(−π, π]` from an observation's `cos θ` and `sin θ`.
 #[inline]
-pub fn wrapped_angle(obs: &[f64]) -> f64 {
+pub fn wrapped_angle(obs: &Observation) -> f64 {
     let t = obs[3].atan2(obs[2]);
     // atan2 gives −π for sin = −0; the convention here is (−π, π].
     if t == -PI { PI } else { t }
@@ -986,7 +992,7 @@ pub fn wrapped_angle(obs: &[f64]) -> f64 {
 /// `sign` of [`wrapped_angle`] without the `atan2`: `sign(sin θ)`, and for `sin θ = ±0` 0 at
 /// the bottom and +1 at the top (`π`).
 #[inline]
-fn angle_sign(obs: &[f64]) -> f64 {
+fn angle_sign(obs: &Observation) -> f64 {
     if obs[3] > 0.0 {
         1.0
     } else if obs[3] < 0.0 {
@@ -1216,10 +1222,15 @@ impl PolicyFeatures {
         }
     }
 
-    /// Writes `q(obs)` into `out`. Panics if `obs` has fewer than 5 entries or
-    /// `out.len() != self.dim()` (a caller's contract, like slice indexing).
-    pub fn features(self, obs: &[f64], out: &mut [f64]) {
-        assert_eq!(out.len(), self.dim(), "feature buffer length");
+    /// Writes `q(obs)` into `out`. Errors: `out.len() != self.dim()`.
+    pub fn features(self, obs: &Observation, out: &mut [f64]) -> Result<(), EnvError> {
+        if out.len() != self.dim() {
+            return Err(EnvError::param(
+                "feature buffer length",
+                out.len(),
+                format!("the {self:?} features need a buffer of {}", self.dim()),
+            ));
+        }
         let (x, x_dot, c, w) = (obs[0], obs[1], obs[2], obs[4]);
         let theta = wrapped_angle(obs);
         let (st, sw) = (sgn(theta), sgn(w));
@@ -1253,6 +1264,7 @@ impl PolicyFeatures {
                 0.0
             };
         }
+        Ok(())
     }
 }
 
@@ -1289,7 +1301,7 @@ impl CartPoleKernel {
     }
 
     /// `K((obs_i, u_i), (obs_j, u_j))` ∈ {0, 1}; observations `[x, ẋ, cos θ, sin θ, θ̇]`.
-    pub fn value(&self, obs_i: &[f64], u_i: f64, obs_j: &[f64], u_j: f64) -> f64 {
+    pub fn value(&self, obs_i: &Observation, u_i: f64, obs_j: &Observation, u_j: f64) -> f64 {
         let close = (obs_i[0] - obs_j[0]).abs() <= self.dx
             && angle_sign(obs_i) * angle_sign(obs_j) >= 0.0
             && obs_i[4] * obs_j[4] >= 0.0
@@ -1377,7 +1389,7 @@ impl ReferenceController {
     }
 
     /// The force for observation `[x, ẋ, cos θ, sin θ, θ̇]`, within the plant's bound.
-    pub fn action(&self, obs: &[f64]) -> f64 {
+    pub fn action(&self, obs: &Observation) -> f64 {
         let k = &self.gains;
         let p = self.plant.params();
         let (x, x_dot, c, w) = (obs[0], obs[1], obs[2], obs[4]);

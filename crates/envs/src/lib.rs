@@ -57,8 +57,8 @@ pub use error::EnvError;
 pub use cartpole::{
     CartPoleEnv, CartPoleEpisode, CartPoleKernel, CartPoleParams, CartPoleState, CartPoleStep,
     CartPoleSwingUp, DEFAULT_SUBSTEPS, DEFAULT_VELOCITY_SCALE, FEATURE_SIGMA, FrictionLayout,
-    FrictionModel, MAX_EVENTS, NUM_SEGMENTS, PolicyFeatures, ReferenceController, ReferenceGains,
-    ValidCartPoleParams, wrapped_angle,
+    FrictionModel, MAX_EVENTS, NUM_SEGMENTS, OBS_DIM, Observation, PolicyFeatures,
+    ReferenceController, ReferenceGains, ValidCartPoleParams, wrapped_angle,
 };
 // garnet re-exports
 pub use garnet::{

@@ -440,24 +440,30 @@ fn paper_and_rich_features() {
     let mut q = vec![0.0; 14];
     // θ = −2 rad (wrapped), θ̇ > 0, x = 0.25 (segment 6).
     let obs = [0.25, 0.0, (-2.0f64).cos(), (-2.0f64).sin(), 1.0];
-    PolicyFeatures::Paper.features(&obs, &mut q);
+    PolicyFeatures::Paper.features(&obs, &mut q).unwrap();
     let bump = (-0.25f64 * 0.25 / (2.0 * 0.25 * 0.25)).exp();
     let mut expected = vec![-1.0, 1.0, -1.0, bump];
     expected.extend((0..10).map(|k| if k == 6 { 1.0 } else { 0.0 }));
     assert_eq!(q, expected);
     // At the start: signs 0, full bump, segment 5.
-    PolicyFeatures::Paper.features(&[0.0, 0.0, 1.0, 0.0, 0.0], &mut q);
+    PolicyFeatures::Paper
+        .features(&[0.0, 0.0, 1.0, 0.0, 0.0], &mut q)
+        .unwrap();
     assert_eq!(&q[..5], &[0.0, 0.0, 0.0, 1.0, 0.0]);
     assert_eq!(q[9], 1.0);
     // Rich near the top: θ = π − 0.1 (φ = −0.1), gate open, no pumping.
     let mut r = vec![0.0; 23];
     let t = std::f64::consts::PI - 0.1;
-    PolicyFeatures::Rich.features(&[0.1, -0.2, t.cos(), t.sin(), 0.5], &mut r);
+    PolicyFeatures::Rich
+        .features(&[0.1, -0.2, t.cos(), t.sin(), 0.5], &mut r)
+        .unwrap();
     assert_eq!(&r[14..16], &[0.0, 0.0]);
     assert!((r[16] + 0.1).abs() < 1e-12);
     assert_eq!(&r[17..], &[0.5, 0.1, -0.2, 0.1, -0.2, 0.0]);
     // Rich at the bottom swinging: gate closed, pumping sign(θ̇ cos θ), energy in m g l.
-    PolicyFeatures::Rich.features(&[0.1, -0.2, 0.3f64.cos(), 0.3f64.sin(), -2.0], &mut r);
+    PolicyFeatures::Rich
+        .features(&[0.1, -0.2, 0.3f64.cos(), 0.3f64.sin(), -2.0], &mut r)
+        .unwrap();
     let p = CartPoleSwingUp::new();
     let s = state(0.1, -0.2, 0.3, -2.0);
     let e = (p.energy(&s) - 0.5 * (M + MP) * 0.04 - MP * L * (-0.2) * (-2.0) * 0.3f64.cos())
@@ -565,7 +571,7 @@ proptest! {
     #[test]
     fn paper_features_are_one_hot_on_segments(s in any_state()) {
         let mut q = [0.0; 14];
-        PolicyFeatures::Paper.features(&CartPoleSwingUp::new().observe(&s), &mut q);
+        PolicyFeatures::Paper.features(&CartPoleSwingUp::new().observe(&s), &mut q).unwrap();
         prop_assert_eq!(q[4..].iter().sum::<f64>(), 1.0);
         prop_assert_eq!(q[4 + CartPoleSwingUp::new().segment(s.x)], 1.0);
         prop_assert_eq!(q[2], q[0] * q[1]);
@@ -743,13 +749,13 @@ fn the_rich_class_expresses_the_reference_law() {
             rng.random_range(-10.0..10.0),
         );
         let obs = p.observe(&s);
-        PolicyFeatures::Rich.features(&obs, &mut q);
+        PolicyFeatures::Rich.features(&obs, &mut q).unwrap();
         let u = p.clip(q.iter().zip(&theta).map(|(a, b)| a * b).sum());
         assert!((u - reference.action(&obs)).abs() < 1e-9, "{s:?}");
     }
     // At rest hanging both kick.
     let obs = p.observe(&p.initial_state());
-    PolicyFeatures::Rich.features(&obs, &mut q);
+    PolicyFeatures::Rich.features(&obs, &mut q).unwrap();
     assert!(q.iter().zip(&theta).map(|(a, b)| a * b).sum::<f64>() > 30.0);
     // With the edge guard as the brake (weight 60) and gains from a small grid (the
     // reference's family in Rich form), the class reaches 0.8 on the default plant: a target of
@@ -767,7 +773,7 @@ fn the_rich_class_expresses_the_reference_law() {
     };
     let theta = rich_parameters(&g, 60.0);
     let episode = p.run(|obs| {
-        PolicyFeatures::Rich.features(obs, &mut q);
+        PolicyFeatures::Rich.features(obs, &mut q).unwrap();
         q.iter().zip(&theta).map(|(a, b)| a * b).sum()
     });
     assert!(episode.reward_per_step() >= 0.75, "{episode:?}");
@@ -812,4 +818,15 @@ fn the_reference_gains_are_not_on_a_knife_edge() {
     assert!(mean > 0.65, "{mean}");
     // 3 of the 352 episodes run into a track end (the brake is decided once per 0.1 s).
     assert!(crashes * 100 <= rewards.len(), "{crashes} crashes");
+}
+
+#[test]
+fn a_feature_buffer_of_the_wrong_length_is_an_error() {
+    let obs = CartPoleSwingUp::new().observe(&CartPoleSwingUp::new().initial_state());
+    for class in [PolicyFeatures::Paper, PolicyFeatures::Rich] {
+        let mut short = vec![0.0; class.dim() - 1];
+        assert!(class.features(&obs, &mut short).is_err());
+        let mut right = vec![0.0; class.dim()];
+        assert!(class.features(&obs, &mut right).is_ok());
+    }
 }

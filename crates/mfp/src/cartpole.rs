@@ -98,7 +98,7 @@ impl Variant {
 pub enum PolicyChoice {
     /// The paper's 14 features (default of Figure 1).
     Paper,
-    /// The paper's and seven for swing-up and catch.
+    /// The paper's 14 and nine more for swing-up and catch (23).
     Rich,
 }
 

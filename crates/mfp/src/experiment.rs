@@ -105,7 +105,7 @@ where
     F: Fn(usize, u64, &mut dyn SearchObserver) -> Result<Vec<EpisodeRecord>, SearchError> + Sync,
     V: Fn(&EpisodeRecord) -> Option<f64>,
 {
-    let bar = progress_bar(name, (trials * episodes) as u64);
+    let bar = progress_bar(name, trials.saturating_mul(episodes) as u64);
     let start = Instant::now();
     let records = run_parallel(trials, seed, |i, s| {
         let mut observer = FnObserver(|_: &EpisodeRecord| bar.inc(1));

@@ -166,6 +166,7 @@ fn execute(
     records: &mut Vec<EpisodeRecord>,
 ) -> Result<f64, SearchError> {
     let rollout = task.rollout(theta, rl_core::episode_seed(seed, k as u64))?;
+    rollout.validate(task.obs_dim())?;
     let ret = rollout.ret();
     if !ret.is_finite() {
         return Err(SearchError::NonFinite {
@@ -319,7 +320,7 @@ impl Cem {
         let d = mean.len();
         let mut std: Vec<f64> = scale.iter().map(|s| p.init_std * s).collect();
         let mut rng = method_rng(seed);
-        let mut records = Vec::with_capacity(episodes);
+        let mut records = Vec::new();
         // Samples of the current generation, row-major `population × d`, and their returns.
         let mut samples = vec![0.0; p.population * d];
         let mut returns = vec![0.0; p.population];
@@ -479,17 +480,18 @@ impl Power {
         let mut std: Vec<f64> = scale.iter().map(|s| p.explore_std * s).collect();
         let floor: Vec<f64> = scale.iter().map(|s| p.min_std * s).collect();
         let mut rng = method_rng(seed);
-        let mut records = Vec::with_capacity(episodes);
+        let mut records = Vec::new();
         // Every executed Θ_k, row-major, and its return: the importance sampler draws on all.
-        let mut executed = vec![0.0; episodes * d];
-        let mut returns = Vec::with_capacity(episodes);
+        let mut executed: Vec<f64> = Vec::new();
+        let mut returns = Vec::new();
         // Indices of the best `n` rollouts so far, largest return first (earlier on ties).
         let mut best: Vec<usize> = Vec::with_capacity(p.best + 1);
         let mut least = f64::INFINITY;
         let mut step = vec![0.0; d];
         let mut second = vec![0.0; d];
         for k in 0..episodes {
-            let theta = &mut executed[k * d..(k + 1) * d];
+            executed.resize((k + 1) * d, 0.0);
+            let theta = &mut executed[k * d..];
             sample_diag(&mean, &std, &mut rng, theta);
             let ret = execute(task, theta, k, seed, observer, &mut records)?;
             returns.push(ret);

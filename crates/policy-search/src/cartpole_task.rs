@@ -4,7 +4,7 @@
 //! # Choices
 //!
 //! - **Policy** (§5.1): `u = clip(Θ·q(s), ±force_bound)` with `q` the plant's
-//!   [`PolicyFeatures`] (the paper's 14 by default, the richer 21 as an option). Θ₀ = 0 (the
+//!   [`PolicyFeatures`] (the paper's 14 by default, the richer 23 as an option). Θ₀ = 0 (the
 //!   cart does not move; every method starts from the same uninformed policy) and the
 //!   exploration scale is [`PARAM_SCALE`] newtons per parameter, a quarter of the default
 //!   60 N bound: one standard deviation of a single feature's weight moves the force by 15 N,
@@ -24,7 +24,7 @@
 //!   out of Q̂: it matters less for the value than the pendulum's state, and adding a fourth
 //!   grid axis would triple the dimension.
 
-use envs::{CartPoleKernel, CartPoleSwingUp, PolicyFeatures};
+use envs::{CartPoleKernel, CartPoleSwingUp, Observation, PolicyFeatures};
 
 use crate::error::SearchError;
 use crate::task::{ContinuousTask, Rollout};
@@ -154,7 +154,12 @@ impl ContinuousTask for CartPoleTask {
     fn action(&self, theta: &[f64], obs: &[f64]) -> f64 {
         let d = self.features.dim();
         let mut q = [0.0; MAX_POLICY_DIM];
-        self.features.features(obs, &mut q[..d]);
+        let obs: &Observation = obs
+            .try_into()
+            .expect("observations are obs_dim = 5 long (ContinuousTask's contract)");
+        self.features
+            .features(obs, &mut q[..d])
+            .expect("the buffer has the class's dimension");
         let u: f64 = theta.iter().zip(&q[..d]).map(|(p, q)| p * q).sum();
         self.plant.clip(u)
     }

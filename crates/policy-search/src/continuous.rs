@@ -434,6 +434,42 @@ fn compact(x: f64) -> String {
     if s.len() <= 8 { s } else { format!("{x:.3e}") }
 }
 
+/// The shapes the search relies on: observations of at least one entry, one positive finite
+/// state scale per entry, and at least one LSTD-Q feature.
+fn check_task_shapes(task: &dyn ContinuousTask) -> Result<(), SearchError> {
+    let obs_dim = task.obs_dim();
+    if obs_dim == 0 {
+        return Err(SearchError::param(
+            "obs_dim",
+            0,
+            "a task's observations have at least one entry",
+        ));
+    }
+    let scale = task.state_scale();
+    if scale.len() != obs_dim {
+        return Err(SearchError::len(
+            "state scales (one per observation entry)",
+            obs_dim,
+            scale.len(),
+        ));
+    }
+    if let Some(i) = scale.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+        return Err(SearchError::param(
+            "state_scale",
+            scale[i],
+            "every state scale must be finite and > 0",
+        ));
+    }
+    if task.q_dim() == 0 {
+        return Err(SearchError::param(
+            "q_dim",
+            0,
+            "LSTD-Q needs at least one state-action feature",
+        ));
+    }
+    Ok(())
+}
+
 impl ContinuousSearch for EpisodicMrfSearch {
     fn name(&self) -> String {
         let p = self.params.get();
@@ -457,6 +493,7 @@ impl ContinuousSearch for EpisodicMrfSearch {
         if theta.len() != d {
             return Err(SearchError::len("initial parameters", d, theta.len()));
         }
+        check_task_shapes(task)?;
         let mh = MetropolisHastings::new(
             self.params
                 .mh
@@ -472,7 +509,7 @@ impl ContinuousSearch for EpisodicMrfSearch {
         let mut lambda: Vec<f64> = Vec::new();
         let mut w: Vec<f64> = Vec::new();
         let mut wq = vec![0.0; task.q_dim()];
-        let mut records = Vec::with_capacity(episodes);
+        let mut records = Vec::new();
         let mut scratch = Scratch::default();
         for k in 0..episodes {
             let (mut candidates, mut discarded, mut kept_least_bad) = (1, 0, false);
@@ -540,6 +577,7 @@ impl ContinuousSearch for EpisodicMrfSearch {
             }
             // Step 3: execute.
             let rollout = task.rollout(&theta, episode_seed(seed, k as u64))?;
+            rollout.validate(task.obs_dim())?;
             let mut record = EpisodeRecord::new(
                 k,
                 rollout.ret(),
@@ -800,12 +838,8 @@ impl Dictionary {
         rollouts: &[Rollout],
     ) -> Result<Dictionary, SearchError> {
         let obs_dim = task.obs_dim();
-        if let Some(r) = rollouts.iter().find(|r| r.obs_dim != obs_dim) {
-            return Err(SearchError::len(
-                "observation entries in a rollout",
-                obs_dim,
-                r.obs_dim,
-            ));
+        for r in rollouts {
+            r.validate(obs_dim)?;
         }
         Dictionary::new(task, centres, WindowData::from_window(rollouts, obs_dim))
     }

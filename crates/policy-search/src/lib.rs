@@ -10,6 +10,7 @@
 
 mod dual;
 mod error;
+mod linalg;
 mod observer;
 mod task;
 

@@ -39,8 +39,8 @@
 //! fraction-to-boundary rule keeping `η > 0` and Armijo backtracking, until the gradient is
 //! below `tolerance`.
 
-use faer::linalg::solvers::Solve;
-use faer::{Col, Mat, Side};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Col, Mat, Par};
 
 use crate::error::SearchError;
 
@@ -388,8 +388,25 @@ fn step_model(
     let centred_f = Mat::from_fn(n, d, |i, k| features[i * d + k] - mean_f[k]);
     let centred_delta = Col::from_fn(n, |i| delta[i] - mean_delta);
     let weighted_f = Mat::from_fn(n, d, |i, k| p[i] * centred_f[(i, k)]);
-    let cov_ff = weighted_f.transpose() * &centred_f;
-    let cov_fd = weighted_f.transpose() * &centred_delta;
+    // Sequential products (faer's `*` would use the global parallelism).
+    let mut cov_ff = Mat::<f64>::zeros(d, d);
+    matmul(
+        cov_ff.as_mut(),
+        Accum::Replace,
+        weighted_f.transpose(),
+        centred_f.as_ref(),
+        1.0,
+        Par::Seq,
+    );
+    let mut cov_fd = Mat::<f64>::zeros(d, 1);
+    matmul(
+        cov_fd.as_mut(),
+        Accum::Replace,
+        weighted_f.transpose(),
+        centred_delta.as_mat(),
+        1.0,
+        Par::Seq,
+    );
     let var_d: f64 = (0..n)
         .map(|i| p[i] * centred_delta[i] * centred_delta[i])
         .sum();
@@ -400,7 +417,7 @@ fn step_model(
     gradient.extend_from_slice(&mean_f);
     let hessian = Mat::from_fn(d + 1, d + 1, |a, b| match (a, b) {
         (0, 0) => var_d / (eta * eta * eta),
-        (0, k) | (k, 0) => -cov_fd[k - 1] / (eta * eta),
+        (0, k) | (k, 0) => -cov_fd[(k - 1, 0)] / (eta * eta),
         (j, k) => cov_ff[(j - 1, k - 1)] / eta,
     });
     (value, gradient, hessian, p)
@@ -488,8 +505,7 @@ fn newton_direction(hessian: &Mat<f64>, gradient: &[f64]) -> Result<Vec<f64>, Se
         for i in 0..m {
             h[(i, i)] += shift;
         }
-        if let Ok(llt) = h.llt(Side::Lower) {
-            let s = llt.solve(rhs.as_mat());
+        if let Some(s) = crate::linalg::cholesky_solve(h, rhs.as_mat().to_owned()) {
             let s: Vec<f64> = (0..m).map(|i| s[(i, 0)]).collect();
             if s.iter().all(|x| x.is_finite()) {
                 return Ok(s);

@@ -105,8 +105,7 @@
 //! under the regret curve is the same within the errors. On the rough family the prior does
 //! not help, and a tight ε (most candidates discarded, the least bad executed) hurts.
 
-use faer::linalg::solvers::Solve;
-use faer::{Col, Mat, Side};
+use faer::{Col, Mat};
 use mrf_graph::{ActionSimilarity, Graph, Potts, SparseGram, StateActionKernel, policy_gram};
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
@@ -490,8 +489,7 @@ impl BellmanFitter {
             }
             DensePenalty::Ridge => (0..n).for_each(|i| m[(i, i)] += rho),
         }
-        let llt = m.llt(Side::Lower).ok()?;
-        let x = llt.solve(rhs.as_mat());
+        let x = crate::linalg::cholesky_solve(m, rhs.as_mat().to_owned())?;
         for (i, wi) in w.iter_mut().enumerate() {
             *wi = x[(i, 0)];
         }
@@ -741,7 +739,7 @@ impl TabularMrfSearch {
             v_next: vec![0.0; n],
         };
         let mut tau = p.tau0;
-        let mut records = Vec::with_capacity(episodes);
+        let mut records = Vec::new();
         for k in 0..episodes {
             let mut rng = ChaCha8Rng::seed_from_u64(episode_seed(seed, k as u64));
             // Steps 1–2: draw candidates until one passes the Bellman-error test.

@@ -61,6 +61,75 @@ impl Rollout {
             self.ret() / self.horizon as f64
         }
     }
+
+    /// Checks that the rollout is what a task of observations `obs_dim` long must return: a
+    /// positive `obs_dim` equal to the task's, `states` and `next_states` of `len × obs_dim`
+    /// entries, one reward per action, at most `horizon` steps, and finite numbers everywhere.
+    /// The searches call it on every rollout a task returns, so a faulty task is an error,
+    /// not a panic or a silently corrupted fit.
+    pub fn validate(&self, obs_dim: usize) -> Result<(), SearchError> {
+        if obs_dim == 0 {
+            return Err(SearchError::param(
+                "obs_dim",
+                0,
+                "a task's observations have at least one entry",
+            ));
+        }
+        if self.obs_dim != obs_dim {
+            return Err(SearchError::len(
+                "entries per observation of a rollout",
+                obs_dim,
+                self.obs_dim,
+            ));
+        }
+        let n = self.actions.len();
+        let rows = n.checked_mul(obs_dim).ok_or_else(|| {
+            SearchError::param("rollout length", n, "too long for its observations")
+        })?;
+        if self.states.len() != rows {
+            return Err(SearchError::len(
+                "state entries of a rollout (steps × obs_dim)",
+                rows,
+                self.states.len(),
+            ));
+        }
+        if self.next_states.len() != rows {
+            return Err(SearchError::len(
+                "successor entries of a rollout (steps × obs_dim)",
+                rows,
+                self.next_states.len(),
+            ));
+        }
+        if self.rewards.len() != n {
+            return Err(SearchError::len(
+                "rewards of a rollout (one per action)",
+                n,
+                self.rewards.len(),
+            ));
+        }
+        if n > self.horizon {
+            return Err(SearchError::param(
+                "rollout length",
+                n,
+                "a rollout has at most `horizon` steps",
+            ));
+        }
+        for (what, values) in [
+            ("rollout state", &self.states),
+            ("rollout successor", &self.next_states),
+            ("rollout action", &self.actions),
+            ("rollout reward", &self.rewards),
+        ] {
+            if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+                return Err(SearchError::NonFinite {
+                    what,
+                    at: format!("entry {i}"),
+                    value: values[i],
+                });
+            }
+        }
+        Ok(())
+    }
 }
 
 /// An episodic task with a scalar continuous action and a policy class `u = π_Θ(s)` over
@@ -82,7 +151,9 @@ pub trait ContinuousTask: Sync {
     fn horizon(&self) -> usize;
     /// The action bound: actions lie in `[−bound, bound]`.
     fn action_bound(&self) -> f64;
-    /// The policy: `π_Θ(s)`, already bounded.
+    /// The policy: `π_Θ(s)`, already bounded. `obs` is `obs_dim` long (the searches pass rows
+    /// of validated rollouts only); an implementation may panic otherwise, as slice indexing
+    /// does.
     fn action(&self, theta: &[f64], obs: &[f64]) -> f64;
     /// Executes `π_Θ` for one episode from the task's start state; `seed` fixes whatever is
     /// random in the episode (start-state noise, sensor noise), and is ignored by a

@@ -439,7 +439,7 @@ mod cartpole {
         // The policy is Θ·q clipped to the bound.
         let obs = [0.1, 0.0, -0.5, 0.8, 1.0];
         let mut q = [0.0; 14];
-        PolicyFeatures::Paper.features(&obs, &mut q);
+        PolicyFeatures::Paper.features(&obs, &mut q).unwrap();
         let theta: Vec<f64> = (0..14).map(|i| i as f64 - 6.0).collect();
         let want: f64 = theta.iter().zip(&q).map(|(a, b)| a * b).sum();
         assert!((task.action(&theta, &obs) - want.clamp(-60.0, 60.0)).abs() < 1e-12);
@@ -697,5 +697,88 @@ mod cartpole {
                 start.elapsed().as_secs_f64(),
             );
         });
+    }
+}
+
+/// The point mass with one flaw in every rollout it returns.
+struct Broken(fn(&mut Rollout));
+
+impl ContinuousTask for Broken {
+    fn name(&self) -> String {
+        "broken".into()
+    }
+    fn obs_dim(&self) -> usize {
+        2
+    }
+    fn param_dim(&self) -> usize {
+        2
+    }
+    fn horizon(&self) -> usize {
+        30
+    }
+    fn action_bound(&self) -> f64 {
+        1.0
+    }
+    fn action(&self, theta: &[f64], obs: &[f64]) -> f64 {
+        PointMass.action(theta, obs)
+    }
+    fn rollout(&self, theta: &[f64], seed: u64) -> Result<Rollout, SearchError> {
+        let mut r = PointMass.rollout(theta, seed)?;
+        (self.0)(&mut r);
+        Ok(r)
+    }
+    fn kernel(&self, s: &[f64], a: f64, s2: &[f64], a2: f64) -> f64 {
+        PointMass.kernel(s, a, s2, a2)
+    }
+    fn action_width(&self) -> f64 {
+        0.25
+    }
+    fn state_scale(&self) -> Vec<f64> {
+        vec![0.2, 0.2]
+    }
+    fn initial_params(&self) -> Vec<f64> {
+        vec![0.0, 0.0]
+    }
+    fn param_scale(&self) -> Vec<f64> {
+        vec![1.0, 1.0]
+    }
+    fn q_dim(&self) -> usize {
+        10
+    }
+    fn q_features(&self, s: &[f64], a: f64, out: &mut [f64]) {
+        PointMass.q_features(s, a, out)
+    }
+}
+
+/// A task whose rollouts are malformed is an error of every search, never a panic.
+#[test]
+fn malformed_rollouts_are_errors() {
+    let flaws: [fn(&mut Rollout); 5] = [
+        |r| {
+            r.states.pop();
+        },
+        |r| {
+            r.next_states.truncate(3);
+        },
+        |r| {
+            r.rewards.pop();
+        },
+        |r| r.rewards[2] = f64::NAN,
+        |r| r.obs_dim = 3,
+    ];
+    let mrf = EpisodicMrfSearch::new(small().check().unwrap());
+    let cem = policy_search::Cem::new(policy_search::CemParams::default().check().unwrap());
+    for (k, flaw) in flaws.into_iter().enumerate() {
+        for method in [&mrf as &dyn ContinuousSearch, &cem] {
+            let result = method.run_trial(&Broken(flaw), 5, 1, &mut ());
+            assert!(
+                matches!(
+                    result,
+                    Err(SearchError::LengthMismatch { .. } | SearchError::NonFinite { .. })
+                ),
+                "flaw {k}, {}: {result:?}",
+                method.name()
+            );
+        }
     }
 }
