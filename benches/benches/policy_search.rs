@@ -26,14 +26,18 @@ use rand::{RngExt, SeedableRng};
 
 const EPISODES: usize = 200;
 
-fn trials(c: &mut Criterion) {
+/// One 200-episode trial of each method per iteration, a new seed each time.
+fn bench_trials(
+    c: &mut Criterion,
+    group: &str,
+    sample_size: usize,
+    methods: &[&dyn ContinuousSearch],
+) {
     let task = CartPoleTask::new(CartPoleSwingUp::new(), PolicyFeatures::Paper);
-    let cem = Cem::new(CemParams::default().check().expect("valid defaults"));
-    let power = Power::new(PowerParams::default().check().expect("valid defaults"));
-    let mut group = c.benchmark_group("policy_search/trial200");
+    let mut group = c.benchmark_group(group);
     group.throughput(Throughput::Elements(EPISODES as u64));
-    group.sample_size(20);
-    for method in [&cem as &dyn ContinuousSearch, &power] {
+    group.sample_size(sample_size);
+    for method in methods {
         let mut seed = 0;
         group.bench_function(method.name(), |b| {
             b.iter(|| {
@@ -48,31 +52,20 @@ fn trials(c: &mut Criterion) {
     group.finish();
 }
 
+fn trials(c: &mut Criterion) {
+    let cem = Cem::new(CemParams::default().check().expect("valid defaults"));
+    let power = Power::new(PowerParams::default().check().expect("valid defaults"));
+    bench_trials(c, "policy_search/trial200", 20, &[&cem, &power]);
+}
+
 fn mrf_trials(c: &mut Criterion) {
-    let task = CartPoleTask::new(CartPoleSwingUp::new(), PolicyFeatures::Paper);
     let mrf = EpisodicMrfSearch::new(MrfSearchParams::default().check().expect("valid defaults"));
     let values = EpisodicMrfSearch::new(
-        MrfSearchParams::default()
-            .values_only()
+        MrfSearchParams::values_only_defaults()
             .check()
             .expect("valid defaults"),
     );
-    let mut group = c.benchmark_group("policy_search/mrf_trial200");
-    group.throughput(Throughput::Elements(EPISODES as u64));
-    group.sample_size(10);
-    for method in [&mrf as &dyn ContinuousSearch, &values] {
-        let mut seed = 0;
-        group.bench_function(method.name(), |b| {
-            b.iter(|| {
-                seed += 1;
-                method
-                    .run_trial(black_box(&task), EPISODES, seed, &mut ())
-                    .expect("a trial on a valid task")
-                    .len()
-            })
-        });
-    }
-    group.finish();
+    bench_trials(c, "policy_search/mrf_trial200", 10, &[&mrf, &values]);
 }
 
 fn tabular_trials(c: &mut Criterion) {

@@ -1153,23 +1153,7 @@ pub enum PolicyFeatures {
     Rich,
 }
 
-const PAPER_NAMES: [&str; 14] = [
-    "sign_theta",
-    "sign_theta_dot",
-    "sign_theta_sign_theta_dot",
-    "centre_exp",
-    "segment_0",
-    "segment_1",
-    "segment_2",
-    "segment_3",
-    "segment_4",
-    "segment_5",
-    "segment_6",
-    "segment_7",
-    "segment_8",
-    "segment_9",
-];
-
+/// The rich class's names; the paper's 14 are its first 14.
 const RICH_NAMES: [&str; 23] = [
     "sign_theta",
     "sign_theta_dot",
@@ -1217,7 +1201,7 @@ impl PolicyFeatures {
     /// The features' names, in order.
     pub fn names(self) -> &'static [&'static str] {
         match self {
-            PolicyFeatures::Paper => &PAPER_NAMES,
+            PolicyFeatures::Paper => &RICH_NAMES[..14],
             PolicyFeatures::Rich => &RICH_NAMES,
         }
     }

@@ -358,23 +358,15 @@ pub fn cartpole(opts: &CartpoleOptions) -> Result<CartpoleResult, CliError> {
         "policy": opts.policy.name(),
         "methods": curves_json(&runs, "mean_reward_per_step"),
     });
-    let mut summary = Map::new();
-    for (r, s) in runs.iter().zip(&summaries) {
-        summary.insert(
-            r.name.clone(),
-            json!({
-                "final": fmt_ms(&s.final_level, 3),
-                "auc": fmt_ms(&s.auc, 3),
-                "wall_seconds": (s.wall_seconds * 10.0).round() / 10.0,
-            }),
-        );
-    }
-    let mut summary = json!({
-        "experiment": "cartpole",
-        "trials": trials,
-        "episodes": episodes,
-        "reward_per_step": Value::Object(summary),
-    });
+    let mut summary = experiment::human_summary(
+        "cartpole",
+        trials,
+        episodes,
+        "reward_per_step",
+        "final",
+        3,
+        runs.iter().zip(&summaries),
+    );
 
     if let Some(out) = &opts.out {
         let config = Config {

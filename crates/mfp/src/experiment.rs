@@ -338,6 +338,36 @@ fn verdict(diff: f64, stderr: f64, higher_is_better: bool) -> Comparison {
     }
 }
 
+/// The short summary printed without `--json`: per method its final level (under
+/// `final_key`) and AUC with `digits` decimals and its wall seconds, in the object `key`.
+pub fn human_summary<'a>(
+    experiment: &str,
+    trials: usize,
+    episodes: usize,
+    key: &str,
+    final_key: &str,
+    digits: usize,
+    runs: impl IntoIterator<Item = (&'a MethodRun, &'a Summary)>,
+) -> Value {
+    let mut methods = Map::new();
+    for (r, s) in runs {
+        let mut entry = Map::new();
+        entry.insert(final_key.into(), json!(fmt_ms(&s.final_level, digits)));
+        entry.insert("auc".into(), json!(fmt_ms(&s.auc, digits)));
+        entry.insert(
+            "wall_seconds".into(),
+            json!((s.wall_seconds * 10.0).round() / 10.0),
+        );
+        methods.insert(r.name.clone(), Value::Object(entry));
+    }
+    json!({
+        "experiment": experiment,
+        "trials": trials,
+        "episodes": episodes,
+        key: Value::Object(methods),
+    })
+}
+
 /// `mean ± stderr` with `d` decimals.
 pub fn fmt_ms(m: &MeanStderr, d: usize) -> String {
     format!("{:.d$} ± {:.d$}", m.mean, m.stderr)

@@ -233,25 +233,16 @@ pub fn gridworld(opts: &GridworldOptions) -> Result<GridworldResult, CliError> {
         "families": families.iter().map(|&f| family_name(f)).collect::<Vec<_>>(),
         "methods": curves_json(&flat, "mean_regret"),
     });
-    let mut summary = Map::new();
-    for f in &all {
-        for ((_, r), s) in f.runs.iter().zip(&f.summaries) {
-            summary.insert(
-                r.name.clone(),
-                json!({
-                    "final_regret": fmt_ms(&s.final_level, 4),
-                    "auc": fmt_ms(&s.auc, 4),
-                    "wall_seconds": (s.wall_seconds * 10.0).round() / 10.0,
-                }),
-            );
-        }
-    }
-    let mut summary = json!({
-        "experiment": "gridworld",
-        "trials": trials,
-        "episodes": episodes,
-        "regret": Value::Object(summary),
-    });
+    let mut summary = experiment::human_summary(
+        "gridworld",
+        trials,
+        episodes,
+        "regret",
+        "final_regret",
+        4,
+        all.iter()
+            .flat_map(|f| f.runs.iter().map(|(_, r)| r).zip(&f.summaries)),
+    );
     if let Some(out) = &opts.out {
         write_outputs(out, opts, trials, &json, &all, &methods)?;
         summary["out"] = json!(out.display().to_string());

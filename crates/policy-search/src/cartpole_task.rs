@@ -43,23 +43,6 @@ const STATE_FEATURES: usize = X_CENTRES.len() * THETA_CENTRES * OMEGA_CENTRES.le
 /// Largest number of policy features of [`PolicyFeatures`] (the rich class).
 const MAX_POLICY_DIM: usize = 32;
 
-/// The sign of `θ` wrapped to `(−π, π]` (as `envs::wrapped_angle` computes it from
-/// `atan2(sin θ, cos θ)`): `sign(sin θ)`, and for `sin θ = 0` 0 at the bottom and +1 at the
-/// top (`atan2(±0, −1)` wraps to `+π`).
-#[inline]
-fn angle_sign(obs: &[f64]) -> f64 {
-    let (c, s) = (obs[2], obs[3]);
-    if s > 0.0 {
-        1.0
-    } else if s < 0.0 {
-        -1.0
-    } else if c < 0.0 {
-        1.0
-    } else {
-        0.0
-    }
-}
-
 /// The swing-up plant with a linear policy class (module docs).
 #[derive(Debug, Clone)]
 pub struct CartPoleTask {
@@ -207,15 +190,13 @@ impl ContinuousTask for CartPoleTask {
     }
 
     fn kernel(&self, s: &[f64], a: f64, s2: &[f64], a2: f64) -> f64 {
-        // `CartPoleKernel::value` with the signs of the wrapped angles read from sin θ and
-        // cos θ instead of two `atan2` (equal by construction; tested against it): the kernel
-        // is the inner loop of the MH score.
-        let k = &self.kernel;
-        let close = (s[0] - s2[0]).abs() <= k.dx
-            && (a - a2).abs() <= k.du
-            && s[4] * s2[4] >= 0.0
-            && angle_sign(s) * angle_sign(s2) >= 0.0;
-        if close { 1.0 } else { 0.0 }
+        let (s, s2): (&Observation, &Observation) = (
+            s.try_into()
+                .expect("observations are obs_dim = 5 long (ContinuousTask's contract)"),
+            s2.try_into()
+                .expect("observations are obs_dim = 5 long (ContinuousTask's contract)"),
+        );
+        self.kernel.value(s, a, s2, a2)
     }
 
     fn action_width(&self) -> f64 {

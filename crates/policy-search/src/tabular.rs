@@ -47,7 +47,8 @@
 //!   scale of the gridworld families (goal rewards in [1, 2], cell rewards in [−1, 1]): an
 //!   untried action looks as good as a nearby goal until it is tried. On 8×8 grids (100
 //!   episodes, 10 seeds, values-only) it lowers the final regret from 0.29 to 0.17 (smooth)
-//!   and from 0.24 to 0.05 (rough) against the neutral value 0.
+//!   and from 0.24 to 0.05 (rough) against the neutral value 0 (the measurement below, with
+//!   `MFP_UNVISITED=0` for the neutral value).
 //! - **Bellman error (step 2).** For `t = H−1, …, 0` the L2 kernel Bellman error of step t
 //!   with the RKHS penalty, in closed form (a dense Cholesky of `AᵀA + ρK_{π_t}` up to 256
 //!   states, rl-core's [`minimize_residual`] beyond; the tests check the two agree):
@@ -63,8 +64,9 @@
 //!   score favours policies whose values are small, i.e. bad ones: on 6×6 and 8×8 smooth
 //!   grids and 6×6 rough ones (10 seeds each, exact model, ρ = 0.1) the optimal policy scores
 //!   a *higher* absolute error than the same actions shuffled among states in 9–10 of 10 grids
-//!   (its values are about twice as large), and a lower relative one in 10 of 10 (e.g. 0.054
-//!   against 0.083). The relative score ranks smoothness, as the paper intends, and is
+//!   (its values are about twice as large), and a lower relative one in 10 of 10 (mean relative
+//!   errors 0.056–0.075 against 0.073–0.090; `cargo test --release -p policy-search --test
+//!   integration tabular::measure_absolute_against_relative -- --ignored --nocapture`). The relative score ranks smoothness, as the paper intends, and is
 //!   dimensionless: ε ≈ 0.05–0.08 separates the two at ρ = 0.1. The record's `bellman_error`
 //!   is this score; [`TabularBellmanFit`] also reports the absolute `per_transition`.
 //! - **Which states carry λ (step 5).** λ is indexed like the constraints of §3.3: one

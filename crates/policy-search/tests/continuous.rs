@@ -8,7 +8,13 @@ use policy_search::{
 
 /// State `[x, v]`, start `[1, 0]`; `u = clip(θ₀x + θ₁v, ±1)`; `v′ = v + 0.1u`, `x′ = x + 0.1v′`;
 /// reward `max(0, 1 − |x′|/1.5)`; 30 steps; terminated beyond `|x| > 3`.
-struct PointMass;
+struct PointMass {
+    /// A flaw applied to every rollout returned (the malformed-rollout test), or none.
+    flaw: Option<fn(&mut Rollout)>,
+}
+
+/// The point mass as specified.
+const POINT_MASS: PointMass = PointMass { flaw: None };
 
 const DT: f64 = 0.1;
 
@@ -51,6 +57,9 @@ impl ContinuousTask for PointMass {
                 r.terminated = true;
                 break;
             }
+        }
+        if let Some(flaw) = self.flaw {
+            flaw(&mut r);
         }
         Ok(r)
     }
@@ -95,7 +104,7 @@ fn run(params: MrfSearchParams, episodes: usize, seed: u64) -> Vec<EpisodeRecord
     let search = EpisodicMrfSearch::new(params.check().unwrap());
     let mut seen = Vec::new();
     let records = search
-        .run_trial(&PointMass, episodes, seed, &mut seen)
+        .run_trial(&POINT_MASS, episodes, seed, &mut seen)
         .unwrap();
     assert_eq!(seen, records, "the observer sees every record");
     records
@@ -288,7 +297,7 @@ fn the_search_improves_on_the_toy_task() {
 /// A dense, independent computation of `f(Θ) = K_Θ w − γ T̂_Θ K′_Θ w` on a tiny dictionary.
 #[test]
 fn the_constraint_matches_a_dense_computation() {
-    let task = PointMass;
+    let task = POINT_MASS;
     let rollouts: Vec<Rollout> = [[-2.0, -1.0], [-1.0, -3.0], [0.5, 0.3]]
         .iter()
         .map(|th| task.rollout(th, 0).unwrap())
@@ -369,7 +378,7 @@ fn the_constraint_matches_a_dense_computation() {
 /// satisfy the normal equations `(BᵀB + ρ(G + σI)) w = BᵀR̂`.
 #[test]
 fn the_bellman_fit_solves_its_normal_equations() {
-    let task = PointMass;
+    let task = POINT_MASS;
     let rollouts: Vec<Rollout> = [[-2.0, -1.0], [-1.0, -3.0], [0.5, 0.3], [-3.0, -2.5]]
         .iter()
         .map(|th| task.rollout(th, 0).unwrap())
@@ -700,56 +709,6 @@ mod cartpole {
     }
 }
 
-/// The point mass with one flaw in every rollout it returns.
-struct Broken(fn(&mut Rollout));
-
-impl ContinuousTask for Broken {
-    fn name(&self) -> String {
-        "broken".into()
-    }
-    fn obs_dim(&self) -> usize {
-        2
-    }
-    fn param_dim(&self) -> usize {
-        2
-    }
-    fn horizon(&self) -> usize {
-        30
-    }
-    fn action_bound(&self) -> f64 {
-        1.0
-    }
-    fn action(&self, theta: &[f64], obs: &[f64]) -> f64 {
-        PointMass.action(theta, obs)
-    }
-    fn rollout(&self, theta: &[f64], seed: u64) -> Result<Rollout, SearchError> {
-        let mut r = PointMass.rollout(theta, seed)?;
-        (self.0)(&mut r);
-        Ok(r)
-    }
-    fn kernel(&self, s: &[f64], a: f64, s2: &[f64], a2: f64) -> f64 {
-        PointMass.kernel(s, a, s2, a2)
-    }
-    fn action_width(&self) -> f64 {
-        0.25
-    }
-    fn state_scale(&self) -> Vec<f64> {
-        vec![0.2, 0.2]
-    }
-    fn initial_params(&self) -> Vec<f64> {
-        vec![0.0, 0.0]
-    }
-    fn param_scale(&self) -> Vec<f64> {
-        vec![1.0, 1.0]
-    }
-    fn q_dim(&self) -> usize {
-        10
-    }
-    fn q_features(&self, s: &[f64], a: f64, out: &mut [f64]) {
-        PointMass.q_features(s, a, out)
-    }
-}
-
 /// A task whose rollouts are malformed is an error of every search, never a panic.
 #[test]
 fn malformed_rollouts_are_errors() {
@@ -770,7 +729,7 @@ fn malformed_rollouts_are_errors() {
     let cem = policy_search::Cem::new(policy_search::CemParams::default().check().unwrap());
     for (k, flaw) in flaws.into_iter().enumerate() {
         for method in [&mrf as &dyn ContinuousSearch, &cem] {
-            let result = method.run_trial(&Broken(flaw), 5, 1, &mut ());
+            let result = method.run_trial(&PointMass { flaw: Some(flaw) }, 5, 1, &mut ());
             assert!(
                 matches!(
                     result,

@@ -67,40 +67,88 @@ fn names_follow_the_experiment_contract() {
 /// The search's score is the relative error (residual over target): the absolute one ranks
 /// the shuffled policy lower on most of these grids, because its values, and with them its
 /// residuals, are about half as large (module docs of `tabular`).
+/// The optimal policy of `grid` and the same actions shuffled among the states of each step
+/// (seeded), scored on the exact model by the RKHS-regularised L2 error with ρ = `rho`.
+fn optimum_and_shuffle(
+    grid: &Gridworld,
+    seed: u64,
+    rho: f64,
+) -> (
+    policy_search::TabularBellmanFit,
+    policy_search::TabularBellmanFit,
+) {
+    let mdp = grid.mdp();
+    let kernel = unit_degree_kernel(&grid.kernel()).unwrap();
+    let transitions = ActionTransitions::from_mdp(mdp);
+    let rewards = mdp.reward_table();
+    let optimal = backward_induction(mdp).unwrap();
+    let smooth: Vec<u32> = optimal
+        .policy
+        .rules()
+        .iter()
+        .flat_map(|r| r.actions().iter().copied())
+        .collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut shuffled = smooth.clone();
+    for step in shuffled.chunks_mut(mdp.num_states()) {
+        step.shuffle(&mut rng);
+    }
+    let score = |policy: &[u32]| {
+        tabular_bellman_error(
+            &kernel,
+            &transitions,
+            &rewards,
+            policy,
+            mdp.gamma(),
+            Regularizer::Rkhs,
+            rho,
+        )
+        .unwrap()
+    };
+    (score(&smooth), score(&shuffled))
+}
+
+/// The measurement behind the choice of a relative discard score (module docs of `tabular`;
+/// not a check, run it with `cargo test --release -p policy-search --test integration
+/// tabular::measure_absolute_against_relative -- --ignored --nocapture`): on 10 grids of each
+/// group, how often the optimum scores a higher absolute error, and a lower relative one,
+/// than its own actions shuffled among states (exact model, ρ = 0.1).
+#[test]
+#[ignore = "a measurement, run by hand in release"]
+fn measure_absolute_against_relative() {
+    for (name, params) in [
+        ("smooth 6x6", GridFamilyParams::smooth(6, 6)),
+        ("smooth 8x8", GridFamilyParams::smooth(8, 8)),
+        ("rough 6x6", GridFamilyParams::rough(6, 6)),
+    ] {
+        let (mut abs_worse, mut rel_better, mut rel) = (0, 0, (0.0, 0.0));
+        for seed in 0..10 {
+            let grid = params
+                .check()
+                .unwrap()
+                .sample(&mut ChaCha8Rng::seed_from_u64(seed))
+                .unwrap();
+            let (a, b) = optimum_and_shuffle(&grid, seed, 0.1);
+            abs_worse += usize::from(a.per_transition > b.per_transition);
+            rel_better += usize::from(a.relative < b.relative);
+            rel.0 += a.relative / 10.0;
+            rel.1 += b.relative / 10.0;
+        }
+        println!(
+            "{name}: optimum's absolute error above the shuffle's on {abs_worse}/10 grids, \
+             relative error below it on {rel_better}/10 (mean relative {:.3} vs {:.3})",
+            rel.0, rel.1
+        );
+    }
+}
+
 #[test]
 fn regularised_bellman_error_prefers_smooth_policies() {
     for seed in 0..8 {
         let grid = smooth_grid(6, seed);
         let mdp = grid.mdp();
-        let kernel = unit_degree_kernel(&grid.kernel()).unwrap();
-        let transitions = ActionTransitions::from_mdp(mdp);
-        let rewards = mdp.reward_table();
-        let optimal = backward_induction(mdp).unwrap();
-        let smooth: Vec<u32> = optimal
-            .policy
-            .rules()
-            .iter()
-            .flat_map(|r| r.actions().iter().copied())
-            .collect();
         let n = mdp.num_states();
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut shuffled = smooth.clone();
-        for step in shuffled.chunks_mut(n) {
-            step.shuffle(&mut rng);
-        }
-        let score = |policy: &[u32]| {
-            tabular_bellman_error(
-                &kernel,
-                &transitions,
-                &rewards,
-                policy,
-                mdp.gamma(),
-                Regularizer::Rkhs,
-                0.1,
-            )
-            .unwrap()
-        };
-        let (a, b) = (score(&smooth), score(&shuffled));
+        let (a, b) = optimum_and_shuffle(&grid, seed, 0.1);
         assert_eq!(a.rows, n * mdp.horizon());
         assert!(
             a.relative < b.relative,
@@ -110,16 +158,7 @@ fn regularised_bellman_error_prefers_smooth_policies() {
         );
         // Without the penalty the weights are free and K_π is invertible: both fit exactly,
         // which is the pitfall the penalty removes.
-        let free = tabular_bellman_error(
-            &kernel,
-            &transitions,
-            &rewards,
-            &shuffled,
-            mdp.gamma(),
-            Regularizer::Rkhs,
-            0.0,
-        )
-        .unwrap();
+        let (_, free) = optimum_and_shuffle(&grid, seed, 0.0);
         assert!(free.per_transition < 1e-8);
     }
 }
@@ -328,7 +367,8 @@ fn records_do_not_depend_on_the_thread_count() {
 /// The measurement behind the numbers in the report (not a check; run it with
 /// `cargo test --release -p policy-search --test integration tabular::measure -- --ignored
 /// --nocapture`): 8×8 smooth and rough grids, 100 episodes, 10 seeds (one grid per seed),
-/// Algorithm 1 at several ε against values-only with otherwise equal parameters.
+/// Algorithm 1 at several ε against values-only with otherwise equal parameters
+/// (`MFP_UNVISITED=0` for the neutral value of untried pairs).
 #[test]
 #[ignore]
 fn measure_on_8x8_grids() {
@@ -339,6 +379,13 @@ fn measure_on_8x8_grids() {
     ] {
         let mut methods = vec![TabularSearchParams::values_only()];
         methods.extend([0.06, 0.08, 0.1, 0.15].map(TabularSearchParams::new));
+        // `MFP_UNVISITED=v` replaces the value of untried pairs (the module docs compare 0).
+        if let Some(v) = std::env::var("MFP_UNVISITED")
+            .ok()
+            .and_then(|v| v.parse().ok())
+        {
+            methods = methods.into_iter().map(|p| p.unvisited_value(v)).collect();
+        }
         for p in methods {
             let search = TabularMrfSearch::new(p.check().unwrap());
             let (mut last, mut all, mut discarded) = (Vec::new(), Vec::new(), 0usize);
