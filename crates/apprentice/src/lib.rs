@@ -1,0 +1,36 @@
+//! Markov field policies learned from demonstrations (paper §4): AL-MRF (Eq. 3) fitted by
+//! maximum likelihood of the expert's policy, Algorithm 2 (backward planning, one MRF MAP
+//! problem per step, solved with α-expansion), and the baselines of the paper's Table 1 —
+//! maximum causal entropy IRL (Ziebart et al.), the associative Markov network (γ = 0) and
+//! logistic regression (γ = 0, λ = 0).
+//!
+//! The pieces, bottom up:
+//! - [`LayeredMdp`]: finite-horizon MDPs in layers (one state set per step), with reward
+//!   features, state graphs, the recursions under a fixed policy;
+//! - [`StepMrf`]: one step's policy distribution as a pairwise MRF linear in its parameters;
+//! - `likelihood`: its log-likelihood and gradient, exact per connected component,
+//!   pseudo-likelihood, mean field;
+//! - `fit`: L-BFGS (argmin) on the regularised negative log-likelihood;
+//! - `almrf` / `plan`: Eq. 3's model with the switches of Table 1, and Algorithm 2;
+//! - `maxent`: maximum causal entropy IRL on rl-core's soft backward induction;
+//! - `grasp`: the grasp MDP of paper §5.2 as a [`LayeredMdp`], and the classifiers' rules.
+
+pub mod error;
+pub mod layered;
+pub mod step;
+
+pub use error::{ApprenticeError, Result};
+pub use layered::{ExpertLabels, Layer, LayeredMdp, Trajectory};
+pub use step::{StepMrf, StepMrfBuilder, StepNeighbor};
+
+// likelihood re-exports
+
+// fit re-exports
+
+// almrf re-exports
+
+// plan re-exports
+
+// maxent re-exports
+
+// grasp re-exports
