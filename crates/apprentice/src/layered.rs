@@ -122,7 +122,8 @@ impl Layer {
                 succ_state.push(s2);
                 succ_prob.push(p);
             }
-            if sum > 1.0 + 1e-9 {
+            // The tolerance of rl-core's MDPs (single-precision tables, e.g. imitation's).
+            if sum > 1.0 + rl_core::DEFAULT_TOLERANCE {
                 return Err(ApprenticeError::param(
                     "transition probabilities",
                     sum,

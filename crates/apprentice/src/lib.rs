@@ -16,7 +16,9 @@
 //! - `grasp`: the grasp MDP of paper §5.2 as a [`LayeredMdp`], and the classifiers' rules.
 
 pub mod error;
+pub mod fit;
 pub mod layered;
+pub mod likelihood;
 pub mod step;
 
 pub use error::{ApprenticeError, Result};
@@ -24,8 +26,14 @@ pub use layered::{ExpertLabels, Layer, LayeredMdp, Trajectory};
 pub use step::{StepMrf, StepMrfBuilder, StepNeighbor};
 
 // likelihood re-exports
+pub use likelihood::{
+    ComponentReport, LargeComponents, Likelihood, LikelihoodParams, LogZMethod,
+    ValidLikelihoodParams, component_log_partitions, component_methods, expected_statistics,
+    log_likelihood,
+};
 
 // fit re-exports
+pub use fit::{FitParams, FitProblem, FitResult, ValidFitParams, fit, objective};
 
 // almrf re-exports
 

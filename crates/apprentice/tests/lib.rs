@@ -1,1 +1,2 @@
 //! Integration tests of `apprentice`.
+mod maxent;
