@@ -19,6 +19,7 @@ pub mod error;
 pub mod fit;
 pub mod layered;
 pub mod likelihood;
+pub mod maxent;
 pub mod step;
 
 pub use error::{ApprenticeError, Result};
@@ -40,5 +41,9 @@ pub use fit::{FitParams, FitProblem, FitResult, ValidFitParams, fit, objective};
 // plan re-exports
 
 // maxent re-exports
+pub use maxent::{
+    MaxEntIrl, MaxEntParams, MaxEntReport, SoftSolution, ValidMaxEntParams, maxent_objective,
+    soft_backward, visitation,
+};
 
 // grasp re-exports
