@@ -565,3 +565,59 @@ fn errors_are_typed() {
         Err(ApprenticeError::InvalidParameter { .. })
     ));
 }
+
+/// A measurement, not a check: one objective + gradient on MDPs of the grasp's shape (one start
+/// state with 1,000 actions; 1,000 states × 9; 8,000 × 2; d = 70), four views. Run with
+/// `cargo test -p apprentice --test integration maxent::timing -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn timing_grasp_sized_objective() {
+    use apprentice::Layer;
+    let mut rng = ChaCha8Rng::seed_from_u64(71);
+    let d = 70;
+    let view = |rng: &mut ChaCha8Rng| -> LayeredMdp {
+        let shapes: [(usize, u32); 3] = [(1, 1000), (1000, 9), (8000, 2)];
+        let mut layers = Vec::new();
+        for (t, &(n, labels)) in shapes.iter().enumerate() {
+            let rows = n * labels as usize;
+            let features: Vec<f64> = (0..rows * d).map(|_| rng.random::<f64>()).collect();
+            let successors: Vec<Vec<(u32, f64)>> = (0..rows)
+                .map(|r| match t {
+                    0 if r < 999 => vec![(r as u32, 1.0)],
+                    1 if r % 9 < 8 => vec![((r / 9 * 8 + r % 9) as u32, 1.0)],
+                    _ => vec![],
+                })
+                .collect();
+            layers.push(
+                Layer::new(
+                    &vec![labels; n],
+                    d,
+                    features,
+                    successors,
+                    Graph::empty(n).unwrap(),
+                )
+                .unwrap(),
+            );
+        }
+        LayeredMdp::new(d, 1.0, layers, vec![1.0]).unwrap()
+    };
+    let mdps: Vec<LayeredMdp> = (0..4).map(|_| view(&mut rng)).collect();
+    let demos = vec![Trajectory {
+        steps: vec![(0, 3), (3, 2), (26, 0)],
+    }];
+    let data: Vec<(&LayeredMdp, &[Trajectory])> = mdps.iter().map(|m| (m, &demos[..])).collect();
+    let theta: Vec<f64> = (0..d).map(|_| rng.random_range(-0.1..0.1)).collect();
+    let params = MaxEntParams::new().check().unwrap();
+    let model = MaxEntIrl::learn(&data, &params).unwrap();
+    let clock = std::time::Instant::now();
+    let reps = 20;
+    for _ in 0..reps {
+        maxent_objective(&data, &theta, 0.01).unwrap();
+    }
+    println!(
+        "one objective + gradient (4 views, including the preparation): {:.2} ms; learning: {} iterations in {:.3} s",
+        clock.elapsed().as_secs_f64() * 1e3 / reps as f64,
+        model.report().iterations,
+        model.report().seconds
+    );
+}
