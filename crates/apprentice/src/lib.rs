@@ -15,11 +15,13 @@
 //! - `maxent`: maximum causal entropy IRL on rl-core's soft backward induction;
 //! - `grasp`: the grasp MDP of paper §5.2 as a [`LayeredMdp`], and the classifiers' rules.
 
+pub mod almrf;
 pub mod error;
 pub mod fit;
 pub mod layered;
 pub mod likelihood;
 pub mod maxent;
+pub mod plan;
 pub mod step;
 
 pub use error::{ApprenticeError, Result};
@@ -37,8 +39,10 @@ pub use likelihood::{
 pub use fit::{FitParams, FitProblem, FitResult, ValidFitParams, fit, objective};
 
 // almrf re-exports
+pub use almrf::{AlMrf, AlMrfParams, LearnReport, Parametrisation, ValidAlMrfParams};
 
 // plan re-exports
+pub use plan::{Plan, PlannedStep, map_labelling, plan_layers, sample_labelling, unary_argmin};
 
 // maxent re-exports
 pub use maxent::{
