@@ -18,6 +18,7 @@
 pub mod almrf;
 pub mod error;
 pub mod fit;
+pub mod grasp;
 pub mod layered;
 pub mod likelihood;
 pub mod maxent;
@@ -51,3 +52,8 @@ pub use maxent::{
 };
 
 // grasp re-exports
+pub use grasp::{
+    CLOSE, GRASP, GRASP_DIM, Grasp, NO_GRASP, RESTART_AT_POSE, axis_orientation, classifier_labels,
+    classifier_mdp, closing_direction, demonstration_trajectories, grasp_expert_labels, grasp_mdp,
+    grasp_of_policy, judge_grasp, patch_orientation, principal_axis,
+};

@@ -1,2 +1,3 @@
 //! Integration tests of `apprentice`.
 mod maxent;
+mod grasp;

@@ -1,0 +1,419 @@
+//! The grasp MDP of paper §5.2 as a [`LayeredMdp`], the expert's labels and demonstrations on
+//! it, the classifiers' one-step data, and the principal-axis rule by which the methods that
+//! do not learn orientations close (DESIGN.md §5, "Grasp").
+//!
+//! # The layers
+//!
+//! With `P` points, `O` orientations and `d = R1_DIM + R2_DIM = 70` reward features
+//! ([`GRASP_DIM`]: R1's 10 entries first, then R2's 60), γ = 1 (three steps, every return
+//! undiscounted, as [`GraspMdp::to_finite_mdp`] has it):
+//!
+//! * **t = 0**: `k` start states, each with `P + 1` actions — point `p` (approach along its
+//!   normal, successor: point `p` of layer 1), then restart (no successor). Zero features. `k`
+//!   is the number of demonstrations drawn on the view, one start state per demonstration, so
+//!   that the expert's `t = 0` choice of each demonstration is one labelled node (the start
+//!   states are copies: the same actions, the same successors); `k = 1` at test time. The
+//!   initial distribution is uniform over them. No graph (no edges).
+//! * **t = 1**: the `P` points, each with `O + 1` actions — orientation `o` (successor: the
+//!   pair `(p, o)` of layer 2), then restart. Features `[φ₁(p), 0]` for an orientation, 0 for
+//!   restart. Graph: the point k-NN graph ([`GraspMdp::point_graph`]).
+//! * **t = 2**: the `P·O` pairs, state `p·O + o`, each with 2 actions — close ([`CLOSE`]),
+//!   restart ([`RESTART_AT_POSE`]); no successors. Features `[0, φ₂(p, o)]` for close, 0 for
+//!   restart; closing at a pair whose approach found no pose pays nothing, so its features are
+//!   0. Graph: the product graph ([`GraspMdp::product_graph`]).
+//!
+//! So `θ·φ` pays `R1(p) = θ₁·φ₁(p)` for choosing an orientation at `p` and
+//! `R2(p, o) = θ₂·φ₂(p, o)` for closing at `(p, o)`: the rewards of
+//! [`GraspMdp::to_finite_mdp`] with `r1 = θ₁·φ₁`, `r2 = θ₂·φ₂`.
+//!
+//! # The expert
+//!
+//! [`grasp_expert_labels`]: layer 0 the demonstrations' points (start state `i` labelled with the
+//! point of demonstration `i`), layer 1 every point with the orientation the expert would use
+//! there or restart (the full labelling of DESIGN.md §5), layer 2 close where the grasp succeeds
+//! on the true mesh and restart elsewhere. [`demonstration_trajectories`]: the demonstrations as
+//! three-step [`Trajectory`]s (start `i` → point → pair → close), the data of MaxEnt IRL.
+//!
+//! # The classifiers
+//!
+//! AMN and logistic regression "learn R1 at t = 1 only, they are classifiers" (paper §5.2):
+//! [`classifier_mdp`] is a one-layer [`LayeredMdp`] over the points with two labels, grasp
+//! ([`GRASP`], features `φ₁(p)`, `d = R1_DIM`) and restart ([`NO_GRASP`], 0), on the point
+//! graph; [`classifier_labels`] labels grasp where the expert has an orientation.
+//!
+//! # The principal-axis rule
+//!
+//! "All methods that do not learn orientations close across the principal axis of the local
+//! patch, the same rule for each": [`principal_axis`] is the eigenvector of the largest
+//! eigenvalue of the scatter of the view's points within the descriptor radius of the point
+//! (on a handle, the direction along it), and [`axis_orientation`] picks, among the
+//! orientations with an approach pose, the one whose closing direction is most orthogonal to
+//! it (smallest `|c·a|`, ties to the smaller index). The closing direction is the palm's `+y`
+//! ([`closing_direction`]): the hand model's finger 3 stands at `−y` and closes towards fingers
+//! 1/2 at `+y` (spread 0), the same direction the success test reads.
+
+use envs::grasp::{
+    BarrettHand, ExpertLabels as GraspExpert, GraspMdp, GraspOutcome, GraspView, R1_DIM, R2_DIM,
+    TrueMesh,
+};
+use mrf_graph::Graph;
+use nalgebra::{Isometry3, Matrix3, Point3, SymmetricEigen, Vector3};
+
+use crate::error::{ApprenticeError, Result};
+use crate::layered::{ExpertLabels, Layer, LayeredMdp, Trajectory};
+
+/// Reward feature dimension of the grasp MDP: R1's entries, then R2's.
+pub const GRASP_DIM: usize = R1_DIM + R2_DIM;
+/// Layer 2's close action.
+pub const CLOSE: u32 = 0;
+/// Layer 2's restart action.
+pub const RESTART_AT_POSE: u32 = 1;
+/// The classifiers' grasp label.
+pub const GRASP: u32 = 0;
+/// The classifiers' restart label.
+pub const NO_GRASP: u32 = 1;
+
+/// The grasp MDP of `mdp` with `starts` start states (module docs). Errors: `starts = 0`.
+pub fn grasp_mdp(mdp: &GraspMdp, starts: usize) -> Result<LayeredMdp> {
+    if starts == 0 {
+        return Err(ApprenticeError::param(
+            "starts",
+            0,
+            "at least one start state",
+        ));
+    }
+    let (np, no, d) = (mdp.num_points(), mdp.num_orientations(), GRASP_DIM);
+    // Layer 0: copies of the start state.
+    let labels0 = vec![(np + 1) as u32; starts];
+    let succ0: Vec<Vec<(u32, f64)>> = (0..starts)
+        .flat_map(|_| {
+            (0..np)
+                .map(|p| vec![(p as u32, 1.0)])
+                .chain(std::iter::once(Vec::new()))
+        })
+        .collect();
+    let layer0 = Layer::new(
+        &labels0,
+        d,
+        vec![0.0; starts * (np + 1) * d],
+        succ0,
+        Graph::empty(starts)?,
+    )?;
+    // Layer 1: points; an orientation pays φ₁(p) in the first R1_DIM entries.
+    let labels1 = vec![(no + 1) as u32; np];
+    let mut feat1 = vec![0.0; np * (no + 1) * d];
+    let mut succ1 = Vec::with_capacity(np * (no + 1));
+    for p in 0..np {
+        let r1 = mdp.r1_features(p);
+        for o in 0..no {
+            let row = p * (no + 1) + o;
+            feat1[row * d..row * d + R1_DIM].copy_from_slice(r1);
+            succ1.push(vec![((p * no + o) as u32, 1.0)]);
+        }
+        succ1.push(Vec::new());
+    }
+    let layer1 = Layer::new(&labels1, d, feat1, succ1, mdp.point_graph().clone())?;
+    // Layer 2: pairs; close pays φ₂(p, o) in the last R2_DIM entries where a pose exists.
+    let labels2 = vec![2u32; np * no];
+    let mut feat2 = vec![0.0; np * no * 2 * d];
+    for p in 0..np {
+        for o in 0..no {
+            if mdp.approach_ok(p, o) {
+                let row = 2 * (p * no + o) + CLOSE as usize;
+                feat2[row * d + R1_DIM..(row + 1) * d].copy_from_slice(mdp.r2_features(p, o));
+            }
+        }
+    }
+    let layer2 = Layer::new(
+        &labels2,
+        d,
+        feat2,
+        vec![Vec::new(); np * no * 2],
+        mdp.product_graph().clone(),
+    )?;
+    LayeredMdp::new(
+        d,
+        1.0,
+        vec![layer0, layer1, layer2],
+        vec![1.0 / starts as f64; starts],
+    )
+}
+
+fn check_expert(mdp: &GraspMdp, expert: &GraspExpert) -> Result<()> {
+    if expert.n_points != mdp.num_points()
+        || expert.n_orientations != mdp.num_orientations()
+        || expert.success.len() != mdp.num_points() * mdp.num_orientations()
+        || expert.orientation.len() != mdp.num_points()
+    {
+        return Err(ApprenticeError::len(
+            format!(
+                "expert labels for {} points × {} orientations",
+                mdp.num_points(),
+                mdp.num_orientations()
+            ),
+            mdp.num_points() * mdp.num_orientations(),
+            expert.success.len(),
+        ));
+    }
+    Ok(())
+}
+
+fn check_demos(mdp: &GraspMdp, demos: &[(usize, usize)]) -> Result<()> {
+    if demos.is_empty() {
+        return Err(ApprenticeError::NoData(
+            "a grasp view needs at least one demonstration".into(),
+        ));
+    }
+    for (i, &(p, o)) in demos.iter().enumerate() {
+        if p >= mdp.num_points() {
+            return Err(ApprenticeError::range(
+                "demonstration point",
+                p,
+                mdp.num_points(),
+                format!("demonstration {i}"),
+            ));
+        }
+        if o >= mdp.num_orientations() {
+            return Err(ApprenticeError::range(
+                "demonstration orientation",
+                o,
+                mdp.num_orientations(),
+                format!("demonstration {i}"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The expert's labels on [`grasp_mdp`]`(mdp, demos.len())` (module docs): layer 0 the
+/// demonstrations' points, layer 1 every point's orientation or restart, layer 2 close where
+/// the grasp succeeds and restart elsewhere. Errors: expert labels of another view's shape, no
+/// demonstration, a demonstration out of range.
+pub fn grasp_expert_labels(
+    mdp: &GraspMdp,
+    expert: &GraspExpert,
+    demos: &[(usize, usize)],
+) -> Result<ExpertLabels> {
+    check_expert(mdp, expert)?;
+    check_demos(mdp, demos)?;
+    let (np, no) = (mdp.num_points(), mdp.num_orientations());
+    let layer0 = demos.iter().map(|&(p, _)| Some(p as u32)).collect();
+    let layer1 = expert
+        .orientation
+        .iter()
+        .map(|o| Some(o.map_or(no as u32, |o| o as u32)))
+        .collect();
+    let layer2 = (0..np * no)
+        .map(|k| {
+            Some(if expert.success[k] {
+                CLOSE
+            } else {
+                RESTART_AT_POSE
+            })
+        })
+        .collect();
+    Ok(ExpertLabels {
+        labels: vec![layer0, layer1, layer2],
+    })
+}
+
+/// The demonstrations `(point, orientation)` as trajectories on
+/// [`grasp_mdp`]`(mdp, demos.len())`: demonstration `i` starts in start state `i`, chooses its
+/// point, its orientation, and closes. Errors: no demonstration, one out of range.
+pub fn demonstration_trajectories(
+    mdp: &GraspMdp,
+    demos: &[(usize, usize)],
+) -> Result<Vec<Trajectory>> {
+    check_demos(mdp, demos)?;
+    let no = mdp.num_orientations();
+    Ok(demos
+        .iter()
+        .enumerate()
+        .map(|(i, &(p, o))| Trajectory {
+            steps: vec![
+                (i as u32, p as u32),
+                (p as u32, o as u32),
+                ((p * no + o) as u32, CLOSE),
+            ],
+        })
+        .collect())
+}
+
+/// The classifiers' data: one layer over the points with the labels grasp ([`GRASP`],
+/// features `φ₁(p)`) and restart ([`NO_GRASP`], 0), `d = R1_DIM`, on the point graph, γ = 1
+/// (one step: nothing to discount).
+pub fn classifier_mdp(mdp: &GraspMdp) -> Result<LayeredMdp> {
+    let np = mdp.num_points();
+    let mut features = vec![0.0; np * 2 * R1_DIM];
+    for p in 0..np {
+        let row = 2 * p + GRASP as usize;
+        features[row * R1_DIM..(row + 1) * R1_DIM].copy_from_slice(mdp.r1_features(p));
+    }
+    let layer = Layer::new(
+        &vec![2u32; np],
+        R1_DIM,
+        features,
+        vec![Vec::new(); 2 * np],
+        mdp.point_graph().clone(),
+    )?;
+    // `init` weighs the start layer's states in policy values; the classifiers have no start
+    // state, so every point weighs the same.
+    LayeredMdp::new(R1_DIM, 1.0, vec![layer], vec![1.0 / np as f64; np])
+}
+
+/// The classifiers' labels on [`classifier_mdp`]: grasp where the expert has an orientation,
+/// restart elsewhere. Errors: expert labels of another view's shape.
+pub fn classifier_labels(mdp: &GraspMdp, expert: &GraspExpert) -> Result<ExpertLabels> {
+    check_expert(mdp, expert)?;
+    Ok(ExpertLabels {
+        labels: vec![
+            expert
+                .orientation
+                .iter()
+                .map(|o| Some(if o.is_some() { GRASP } else { NO_GRASP }))
+                .collect(),
+        ],
+    })
+}
+
+/// The closing direction of a hand at `pose` (world from palm): the palm's `+y`, from finger 3
+/// towards fingers 1/2 (module docs).
+pub fn closing_direction(pose: &Isometry3<f64>) -> Vector3<f64> {
+    pose * Vector3::y()
+}
+
+/// The principal axis of the patch of `points` within `radius` of `centre`: the unit
+/// eigenvector of the largest eigenvalue of their scatter matrix
+/// `Σ (x − x̄)(x − x̄)ᵀ`; `None` when fewer than two points lie within the radius, or they
+/// coincide.
+pub fn principal_axis(
+    points: &[Point3<f64>],
+    centre: &Point3<f64>,
+    radius: f64,
+) -> Option<Vector3<f64>> {
+    let r2 = radius * radius;
+    let (mut n, mut sum) = (0usize, Vector3::zeros());
+    for q in points.iter().filter(|q| (*q - centre).norm_squared() <= r2) {
+        n += 1;
+        sum += q.coords;
+    }
+    if n < 2 {
+        return None;
+    }
+    let mean = sum / n as f64;
+    let mut scatter = Matrix3::zeros();
+    for q in points.iter().filter(|q| (*q - centre).norm_squared() <= r2) {
+        let x = q.coords - mean;
+        scatter += x * x.transpose();
+    }
+    let eig = SymmetricEigen::new(scatter);
+    let k = eig.eigenvalues.imax();
+    if eig.eigenvalues[k] <= 0.0 {
+        return None;
+    }
+    eig.eigenvectors.column(k).into_owned().try_normalize(0.0)
+}
+
+/// The orientation of point `p` whose closing direction ([`closing_direction`] of its
+/// approach pose) is most orthogonal to the unit `axis` (smallest `|c·a|`, ties to the smaller
+/// index), among the orientations with an approach pose; `None` when none has one.
+///
+/// # Panics
+/// If `p` is out of range.
+pub fn axis_orientation(mdp: &GraspMdp, p: usize, axis: &Vector3<f64>) -> Option<usize> {
+    let mut best: Option<(usize, f64)> = None;
+    for o in 0..mdp.num_orientations() {
+        if let Some(pose) = mdp.pose(p, o) {
+            let c = closing_direction(pose).dot(axis).abs();
+            if best.is_none_or(|(_, b)| c < b) {
+                best = Some((o, c));
+            }
+        }
+    }
+    best.map(|(o, _)| o)
+}
+
+/// The principal-axis rule at point `p` of `view` (module docs): the orientation closing
+/// across the principal axis of the patch of the view's points within `radius` (the
+/// descriptor radius). `None` where the patch has no axis or no orientation has a pose.
+///
+/// # Panics
+/// If `p` is out of range.
+pub fn patch_orientation(mdp: &GraspMdp, view: &GraspView, radius: f64, p: usize) -> Option<usize> {
+    let axis = principal_axis(view.points(), &view.points()[p], radius)?;
+    axis_orientation(mdp, p, &axis)
+}
+
+/// A grasp a method executes: the point, the orientation and whether the hand closes (a
+/// restart at `t = 2` is a grasp that is not executed).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Grasp {
+    /// The point chosen at `t = 0`.
+    pub point: usize,
+    /// The orientation chosen at `t = 1`.
+    pub orientation: usize,
+    /// The hand closes at `t = 2`.
+    pub closes: bool,
+}
+
+/// The grasp of a policy on [`grasp_mdp`] (Algorithm 2's plan): from start state 0, the point
+/// `p = π₀(0)`, the orientation `o = π₁(p)`, and it closes iff `π₂(p, o)` = close. `None` when
+/// the policy restarts at `t = 0` or `t = 1`. Errors: a policy of another shape.
+pub fn grasp_of_policy(mdp: &GraspMdp, policy: &[Vec<u32>]) -> Result<Option<Grasp>> {
+    let (np, no) = (mdp.num_points(), mdp.num_orientations());
+    let shape = [1usize, np, np * no];
+    if policy.len() != 3 {
+        return Err(ApprenticeError::len("policy layers", 3, policy.len()));
+    }
+    for (t, (pi, &n)) in policy.iter().zip(&shape).enumerate() {
+        if pi.len() < n {
+            return Err(ApprenticeError::len(
+                format!("policy states of layer {t}"),
+                n,
+                pi.len(),
+            ));
+        }
+    }
+    let p = policy[0][0] as usize;
+    if p >= np {
+        return Ok(None);
+    }
+    let o = policy[1][p] as usize;
+    if o >= no {
+        return Ok(None);
+    }
+    Ok(Some(Grasp {
+        point: p,
+        orientation: o,
+        closes: policy[2][p * no + o] == CLOSE,
+    }))
+}
+
+/// The success test of a method's grasp on the true mesh: `None` when no grasp is executed
+/// (the policy restarted, or restarts at `t = 2`) or the chosen pair has no approach pose —
+/// all failures — and otherwise [`TrueMesh::evaluate`] of the hand at the pair's approach
+/// pose (its `success` field is the verdict). Errors: a grasp out of range, a spread outside
+/// the hand's range.
+pub fn judge_grasp(
+    truth: &TrueMesh,
+    hand: &BarrettHand,
+    spread: f64,
+    mdp: &GraspMdp,
+    grasp: Option<Grasp>,
+) -> Result<Option<GraspOutcome>> {
+    let Some(g) = grasp.filter(|g| g.closes) else {
+        return Ok(None);
+    };
+    if g.point >= mdp.num_points() || g.orientation >= mdp.num_orientations() {
+        return Err(ApprenticeError::range(
+            "grasp point",
+            g.point,
+            mdp.num_points(),
+            format!("orientation {}", g.orientation),
+        ));
+    }
+    match mdp.pose(g.point, g.orientation) {
+        Some(pose) => Ok(Some(truth.evaluate(hand, pose, spread)?)),
+        None => Ok(None),
+    }
+}
