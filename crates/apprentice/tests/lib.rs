@@ -1,3 +1,4 @@
 //! Integration tests of `apprentice`.
 mod maxent;
 mod grasp;
+mod almrf;
