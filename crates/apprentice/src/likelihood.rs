@@ -117,7 +117,7 @@ const LOCAL_CHUNK: usize = 1024;
 const EXACT_CHUNK: u64 = 1 << 14;
 
 /// What a component's log-partition term used.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum LogZMethod {
     /// Exact summation (Gray-code enumeration; a softmax for a singleton).
     Exact,
@@ -128,7 +128,7 @@ pub enum LogZMethod {
 }
 
 /// The method for components beyond [`LikelihoodParams::exact_limit`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum LargeComponents {
     /// Pseudo-likelihood: concave, consistent, exact gradient (module docs).
     #[default]
@@ -471,6 +471,15 @@ impl Plan {
             let first = order.len();
             order.extend_from_slice(nodes);
             let local_kind = nodes.len() == 1 || matches!(method, LogZMethod::PseudoLikelihood);
+            // A unit covers consecutive components of one kind: close the other kinds'.
+            if !local_kind && let Some(u) = local.take() {
+                units.push(u);
+            }
+            if !(matches!(method, LogZMethod::Exact) && !local_kind)
+                && let Some((u, _)) = exact.take()
+            {
+                units.push(u);
+            }
             if local_kind {
                 let mut at = first;
                 while at < order.len() {

@@ -2,3 +2,5 @@
 mod maxent;
 mod grasp;
 mod almrf;
+mod step;
+mod likelihood;
