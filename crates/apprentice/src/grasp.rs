@@ -59,8 +59,10 @@ use envs::grasp::{
 use mrf_graph::Graph;
 use nalgebra::{Isometry3, Matrix3, Point3, SymmetricEigen, Vector3};
 
+use crate::almrf::{AlMrf, AlMrfParams, LearnReport};
 use crate::error::{ApprenticeError, Result};
 use crate::layered::{ExpertLabels, Layer, LayeredMdp, Trajectory};
+use crate::maxent::{MaxEntIrl, MaxEntParams, MaxEntReport};
 
 /// Reward feature dimension of the grasp MDP: R1's entries, then R2's.
 pub const GRASP_DIM: usize = R1_DIM + R2_DIM;
@@ -415,5 +417,278 @@ pub fn judge_grasp(
     match mdp.pose(g.point, g.orientation) {
         Some(pose) => Ok(Some(truth.evaluate(hand, pose, spread)?)),
         None => Ok(None),
+    }
+}
+
+/// The methods of the grasp experiment (module docs of `mfp grasp`): AL-MRF, the baselines of
+/// the paper's Table 1 and the λ = 0 ablation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum GraspMethod {
+    /// AL-MRF (Eq. 3, [`AlMrfParams::al_mrf`]) on the full grasp MDP, planned with Algorithm 2.
+    AlMrf,
+    /// Maximum causal entropy IRL on the demonstrations; the plan is the optimal policy of the
+    /// learned reward.
+    MaxEntIrl,
+    /// The associative Markov network ([`AlMrfParams::amn`]) on the classifiers' layer.
+    Amn,
+    /// Logistic regression ([`AlMrfParams::logistic`]) on the classifiers' layer.
+    Logistic,
+    /// The ablation "AL-MRF, λ = 0" ([`AlMrfParams::no_lambda`]).
+    AlMrfLambda0,
+}
+
+impl GraspMethod {
+    /// Every method, in report order.
+    pub const ALL: [GraspMethod; 5] = [
+        GraspMethod::AlMrf,
+        GraspMethod::MaxEntIrl,
+        GraspMethod::Amn,
+        GraspMethod::Logistic,
+        GraspMethod::AlMrfLambda0,
+    ];
+
+    /// The name in JSON and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            GraspMethod::AlMrf => "al-mrf",
+            GraspMethod::MaxEntIrl => "maxent-irl",
+            GraspMethod::Amn => "amn",
+            GraspMethod::Logistic => "logistic",
+            GraspMethod::AlMrfLambda0 => "al-mrf-lambda0",
+        }
+    }
+
+    /// The method of a name ([`GraspMethod::name`]).
+    pub fn from_name(name: &str) -> Option<GraspMethod> {
+        GraspMethod::ALL.into_iter().find(|m| m.name() == name)
+    }
+
+    /// Whether the method learns orientations (the others close by the principal-axis rule).
+    pub fn learns_orientations(self) -> bool {
+        !matches!(self, GraspMethod::Amn | GraspMethod::Logistic)
+    }
+
+    /// The AL-MRF switches of the method (`None` for MaxEnt IRL).
+    pub fn almrf_params(self) -> Option<AlMrfParams> {
+        match self {
+            GraspMethod::AlMrf => Some(AlMrfParams::al_mrf()),
+            GraspMethod::Amn => Some(AlMrfParams::amn()),
+            GraspMethod::Logistic => Some(AlMrfParams::logistic()),
+            GraspMethod::AlMrfLambda0 => Some(AlMrfParams::no_lambda()),
+            GraspMethod::MaxEntIrl => None,
+        }
+    }
+}
+
+/// One training view in every form the methods learn from: the grasp MDP with one start state
+/// per demonstration and the expert's full labels (AL-MRF and its ablation), the
+/// demonstrations as trajectories (MaxEnt IRL), the classifiers' layer and labels (AMN,
+/// logistic regression).
+#[derive(Debug, Clone)]
+pub struct GraspTrainingView {
+    /// [`grasp_mdp`] with `demos.len()` start states.
+    pub mdp: LayeredMdp,
+    /// [`grasp_expert_labels`].
+    pub labels: ExpertLabels,
+    /// [`demonstration_trajectories`].
+    pub trajectories: Vec<Trajectory>,
+    /// [`classifier_mdp`].
+    pub classifier: LayeredMdp,
+    /// [`classifier_labels`].
+    pub classifier_labels: ExpertLabels,
+}
+
+impl GraspTrainingView {
+    /// The training forms of a view with its expert labels and demonstrations. Errors: those of
+    /// the constructors (no demonstration, one out of range, labels of another view).
+    pub fn new(
+        mdp: &GraspMdp,
+        expert: &GraspExpert,
+        demos: &[(usize, usize)],
+    ) -> Result<GraspTrainingView> {
+        Ok(GraspTrainingView {
+            mdp: grasp_mdp(mdp, demos.len())?,
+            labels: grasp_expert_labels(mdp, expert, demos)?,
+            trajectories: demonstration_trajectories(mdp, demos)?,
+            classifier: classifier_mdp(mdp)?,
+            classifier_labels: classifier_labels(mdp, expert)?,
+        })
+    }
+}
+
+/// A learned grasp model of one [`GraspMethod`].
+#[derive(Debug, Clone)]
+pub enum GraspModel {
+    /// AL-MRF or its λ = 0 ablation, on the full MDP.
+    Mrf {
+        /// Which of the two.
+        method: GraspMethod,
+        /// The model.
+        model: AlMrf,
+    },
+    /// MaxEnt IRL.
+    MaxEnt(MaxEntIrl),
+    /// AMN or logistic regression, on the classifiers' layer.
+    Classifier {
+        /// Which of the two.
+        method: GraspMethod,
+        /// The model.
+        model: AlMrf,
+    },
+}
+
+/// What a model does on one view: the grasp it executes (if any) and its values at `t = 0`
+/// per point (the paper's Table 2).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GraspPlan {
+    /// The executed grasp; `None` when the method gives up on the view.
+    pub grasp: Option<Grasp>,
+    /// Per point `p`: `Q(start, p)` for the methods on the full MDP, the grasp label's unary
+    /// margin over restart `Q(p, grasp) − Q(p, restart)` for the classifiers.
+    pub start_values: Vec<f64>,
+}
+
+impl GraspModel {
+    /// Learns `method` on the training views with its default hyper-parameters
+    /// ([`GraspMethod::almrf_params`], [`MaxEntParams::new`]). Errors: no training view, and
+    /// the learners' errors.
+    pub fn learn(method: GraspMethod, views: &[GraspTrainingView]) -> Result<GraspModel> {
+        if views.is_empty() {
+            return Err(ApprenticeError::NoData("no training view".into()));
+        }
+        match method.almrf_params() {
+            None => {
+                let data: Vec<(&LayeredMdp, &[Trajectory])> = views
+                    .iter()
+                    .map(|v| (&v.mdp, v.trajectories.as_slice()))
+                    .collect();
+                Ok(GraspModel::MaxEnt(MaxEntIrl::learn(
+                    &data,
+                    &MaxEntParams::new().check()?,
+                )?))
+            }
+            Some(params) => {
+                let params = params.check()?;
+                if method.learns_orientations() {
+                    let data: Vec<(&LayeredMdp, &ExpertLabels)> =
+                        views.iter().map(|v| (&v.mdp, &v.labels)).collect();
+                    Ok(GraspModel::Mrf {
+                        method,
+                        model: AlMrf::learn(&data, &params)?,
+                    })
+                } else {
+                    let data: Vec<(&LayeredMdp, &ExpertLabels)> = views
+                        .iter()
+                        .map(|v| (&v.classifier, &v.classifier_labels))
+                        .collect();
+                    Ok(GraspModel::Classifier {
+                        method,
+                        model: AlMrf::learn(&data, &params)?,
+                    })
+                }
+            }
+        }
+    }
+
+    /// The method.
+    pub fn method(&self) -> GraspMethod {
+        match self {
+            GraspModel::Mrf { method, .. } | GraspModel::Classifier { method, .. } => *method,
+            GraspModel::MaxEnt(_) => GraspMethod::MaxEntIrl,
+        }
+    }
+
+    /// The learned reward weights θ (`GRASP_DIM` entries, or `R1_DIM` for the classifiers).
+    pub fn theta(&self) -> &[f64] {
+        match self {
+            GraspModel::Mrf { model, .. } | GraspModel::Classifier { model, .. } => model.theta(),
+            GraspModel::MaxEnt(m) => m.theta(),
+        }
+    }
+
+    /// The AL-MRF learning report (`None` for MaxEnt IRL).
+    pub fn almrf_report(&self) -> Option<&LearnReport> {
+        match self {
+            GraspModel::Mrf { model, .. } | GraspModel::Classifier { model, .. } => {
+                Some(model.report())
+            }
+            GraspModel::MaxEnt(_) => None,
+        }
+    }
+
+    /// The MaxEnt IRL learning report (`None` for the others).
+    pub fn maxent_report(&self) -> Option<&MaxEntReport> {
+        match self {
+            GraspModel::MaxEnt(m) => Some(m.report()),
+            _ => None,
+        }
+    }
+
+    /// The model's grasp on a test view (`mdp` built from `view`; `radius` the descriptor
+    /// radius of the principal-axis rule):
+    /// - AL-MRF and its ablation: Algorithm 2 on [`grasp_mdp`]`(mdp, 1)`, the grasp of the
+    ///   plan ([`grasp_of_policy`]);
+    /// - MaxEnt IRL: the optimal policy of the learned reward on the same MDP;
+    /// - AMN: the MAP labelling of the classifiers' layer; the grasp point is the point with
+    ///   the largest unary margin among those labelled grasp (none: no grasp);
+    /// - logistic regression: the point with the largest `θ·φ₁`;
+    /// - the classifiers close at their point with the principal-axis rule's orientation
+    ///   ([`patch_orientation`]; no axis or no pose: no grasp).
+    ///
+    /// Errors: a view of another size than `mdp`, and the planners' errors.
+    pub fn plan(&self, mdp: &GraspMdp, view: &GraspView, radius: f64) -> Result<GraspPlan> {
+        if view.len() != mdp.num_points() {
+            return Err(ApprenticeError::len(
+                "view points (one per MDP point)",
+                mdp.num_points(),
+                view.len(),
+            ));
+        }
+        let np = mdp.num_points();
+        match self {
+            GraspModel::Mrf { model, .. } => {
+                let layered = grasp_mdp(mdp, 1)?;
+                let plan = model.plan(&layered)?;
+                Ok(GraspPlan {
+                    grasp: grasp_of_policy(mdp, &plan.policy)?,
+                    start_values: plan.q[0][..np].to_vec(),
+                })
+            }
+            GraspModel::MaxEnt(m) => {
+                let layered = grasp_mdp(mdp, 1)?;
+                let (policy, q) = m.plan(&layered)?;
+                Ok(GraspPlan {
+                    grasp: grasp_of_policy(mdp, &policy)?,
+                    start_values: q[0][..np].to_vec(),
+                })
+            }
+            GraspModel::Classifier { method, model } => {
+                let layered = classifier_mdp(mdp)?;
+                let plan = model.plan(&layered)?;
+                let (g, r) = (GRASP as usize, NO_GRASP as usize);
+                let margin: Vec<f64> = (0..np)
+                    .map(|p| plan.q[0][2 * p + g] - plan.q[0][2 * p + r])
+                    .collect();
+                let labelled =
+                    |p: usize| *method == GraspMethod::Logistic || plan.policy[0][p] == GRASP;
+                let mut best: Option<(usize, f64)> = None;
+                for (p, &m) in margin.iter().enumerate() {
+                    if labelled(p) && best.is_none_or(|(_, b)| m > b) {
+                        best = Some((p, m));
+                    }
+                }
+                let grasp = best.and_then(|(p, _)| {
+                    patch_orientation(mdp, view, radius, p).map(|o| Grasp {
+                        point: p,
+                        orientation: o,
+                        closes: true,
+                    })
+                });
+                Ok(GraspPlan {
+                    grasp,
+                    start_values: margin,
+                })
+            }
+        }
     }
 }

@@ -53,7 +53,8 @@ pub use maxent::{
 
 // grasp re-exports
 pub use grasp::{
-    CLOSE, GRASP, GRASP_DIM, Grasp, NO_GRASP, RESTART_AT_POSE, axis_orientation, classifier_labels,
-    classifier_mdp, closing_direction, demonstration_trajectories, grasp_expert_labels, grasp_mdp,
-    grasp_of_policy, judge_grasp, patch_orientation, principal_axis,
+    CLOSE, GRASP, GRASP_DIM, Grasp, GraspMethod, GraspModel, GraspPlan, GraspTrainingView,
+    NO_GRASP, RESTART_AT_POSE, axis_orientation, classifier_labels, classifier_mdp,
+    closing_direction, demonstration_trajectories, grasp_expert_labels, grasp_mdp, grasp_of_policy,
+    judge_grasp, patch_orientation, principal_axis,
 };

@@ -10,6 +10,7 @@ pub mod cartpole;
 pub mod commands;
 pub mod experiment;
 pub mod grasp;
+pub mod grasp_experiment;
 pub mod gridworld;
 pub mod instances;
 pub mod plot;

@@ -91,6 +91,16 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The paper's Figure 2 and Table 2: learn to grasp handles from six demonstrations on one
+    /// object (AL-MRF, MaxEnt IRL, AMN, logistic regression, AL-MRF with λ = 0) and grasp
+    /// unseen objects.
+    Grasp {
+        #[command(flatten)]
+        opts: mfp::grasp_experiment::GraspOptions,
+        /// Print one JSON object as the last line of stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Restore a noisy synthetic image with every minimiser and compare them (a first run).
     Demo {
         /// Output folder for the images (PGM) and `metrics.json`.
@@ -138,6 +148,10 @@ fn run(cli: Cli) -> Result<(serde_json::Value, bool), CliError> {
         }
         Command::Gridworld { opts, json } => {
             let r = mfp::gridworld::gridworld(&opts)?;
+            Ok((if json { r.json } else { r.summary }, json))
+        }
+        Command::Grasp { opts, json } => {
+            let r = mfp::grasp_experiment::grasp(&opts)?;
             Ok((if json { r.json } else { r.summary }, json))
         }
         Command::Demo {

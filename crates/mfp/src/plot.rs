@@ -633,6 +633,413 @@ impl Chart {
     }
 }
 
+/// One group of bars of a [`BarChart`]: a method's value per category (`None` draws no bar).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Bars {
+    /// Legend text.
+    pub name: String,
+    /// One value per category of the chart.
+    pub values: Vec<Option<f64>>,
+}
+
+impl Bars {
+    /// A group from its parts (checked when the chart is drawn).
+    pub fn new(name: impl Into<String>, values: Vec<Option<f64>>) -> Bars {
+        Bars {
+            name: name.into(),
+            values,
+        }
+    }
+}
+
+/// A grouped bar chart: per category (an object) one bar per group (a method), side by side
+/// in group order with the line charts' colours, a vertical axis from 0 (or the smallest
+/// value, if negative) with "nice" ticks, category labels under the axis (alternating between
+/// two rows, so that long names do not collide), a legend and a title: the paper's Figure 2.
+/// Errors as for [`Chart`]: no group ([`PlotError::NoSeries`]), no category
+/// ([`PlotError::EmptySeries`]), a group with another number of values than categories, a
+/// non-finite value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BarChart {
+    /// Title above the plot.
+    pub title: String,
+    /// Label of the horizontal axis (what the categories are).
+    pub x_label: String,
+    /// Label of the vertical axis.
+    pub y_label: String,
+    /// The category names, left to right.
+    pub categories: Vec<String>,
+    /// The groups, in legend order.
+    pub groups: Vec<Bars>,
+}
+
+/// Where the bars go, in pixels.
+struct BarLayout {
+    height: f64,
+    x0: f64,
+    x1: f64,
+    y0: f64,
+    y1: f64,
+    y: Axis,
+    char_w: f64,
+    line_h: f64,
+}
+
+impl BarLayout {
+    fn new(chart: &BarChart, width: u32, height: u32, char_w: f64, line_h: f64) -> BarLayout {
+        let values = chart.groups.iter().flat_map(|g| g.values.iter().flatten());
+        let (lo, hi) = values.fold((0.0f64, 0.0f64), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+        // Bars start at 0: an all-zero chart shows 0 to 1 rather than a range around 0.
+        let hi = if hi - lo > 0.0 { hi } else { lo + 1.0 };
+        let y = Axis::nice(lo, hi);
+        let (width, height) = (f64::from(width), f64::from(height));
+        let longest = chart
+            .groups
+            .iter()
+            .map(|g| g.name.chars().count())
+            .max()
+            .unwrap_or(0) as f64;
+        let tick_chars = y
+            .ticks
+            .iter()
+            .map(|&t| y.label(t).chars().count())
+            .max()
+            .unwrap_or(1) as f64;
+        let legend_w = (3.0 * char_w + 8.0 + longest * char_w + 16.0).min(width / 3.0);
+        BarLayout {
+            height,
+            x0: 2.0 * line_h + tick_chars * char_w + 8.0,
+            x1: width - legend_w - 8.0,
+            y0: 2.2 * line_h,
+            y1: height - 4.6 * line_h,
+            y,
+            char_w,
+            line_h,
+        }
+    }
+
+    fn py(&self, v: f64) -> f64 {
+        self.y1 - (v - self.y.lo) / (self.y.hi - self.y.lo) * (self.y1 - self.y0)
+    }
+
+    /// The slot of category `c` of `n`: its left edge and width.
+    fn slot(&self, c: usize, n: usize) -> (f64, f64) {
+        let w = (self.x1 - self.x0) / n as f64;
+        (self.x0 + c as f64 * w, w)
+    }
+
+    /// The rectangle `(left, top, right, bottom)` of group `g` of `ng` in category `c` of
+    /// `nc` at value `v`: the groups share 80 % of the slot, the bar spans 0 to `v`.
+    fn bar(&self, c: usize, nc: usize, g: usize, ng: usize, v: f64) -> (f64, f64, f64, f64) {
+        let (left, w) = self.slot(c, nc);
+        let bw = 0.8 * w / ng as f64;
+        let x = left + 0.1 * w + g as f64 * bw;
+        let base = self.py(0.0f64.clamp(self.y.lo, self.y.hi));
+        let top = self.py(v);
+        (x, top.min(base), x + bw, top.max(base))
+    }
+
+    /// Top-left corner of legend entry `k`.
+    fn legend_at(&self, k: usize) -> (f64, f64) {
+        (self.x1 + 16.0, self.y0 + 4.0 + k as f64 * 1.5 * self.line_h)
+    }
+
+    /// Baseline of the label of category `c` (two alternating rows).
+    fn label_y(&self, c: usize) -> f64 {
+        self.y1 + 5.0 + (1.0 + (c % 2) as f64) * self.line_h
+    }
+}
+
+impl BarChart {
+    /// A chart of `categories` without groups.
+    pub fn new(
+        title: impl Into<String>,
+        x_label: impl Into<String>,
+        y_label: impl Into<String>,
+        categories: Vec<String>,
+    ) -> BarChart {
+        BarChart {
+            title: title.into(),
+            x_label: x_label.into(),
+            y_label: y_label.into(),
+            categories,
+            groups: Vec::new(),
+        }
+    }
+
+    /// Adds a group.
+    pub fn with_group(mut self, group: Bars) -> BarChart {
+        self.groups.push(group);
+        self
+    }
+
+    /// Checks the groups (see the type's documentation).
+    pub fn check(&self) -> Result<(), PlotError> {
+        if self.groups.is_empty() {
+            return Err(PlotError::NoSeries);
+        }
+        let n = self.categories.len();
+        for g in &self.groups {
+            if n == 0 {
+                return Err(PlotError::EmptySeries {
+                    series: g.name.clone(),
+                });
+            }
+            if g.values.len() != n {
+                return Err(PlotError::LengthMismatch {
+                    series: g.name.clone(),
+                    what: "values",
+                    expected: n,
+                    got: g.values.len(),
+                });
+            }
+            if let Some((index, &value)) = g
+                .values
+                .iter()
+                .enumerate()
+                .find_map(|(i, v)| v.as_ref().filter(|v| !v.is_finite()).map(|v| (i, v)))
+            {
+                return Err(PlotError::NonFinite {
+                    series: g.name.clone(),
+                    what: "values",
+                    index,
+                    value,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    fn bars(&self, l: &BarLayout) -> Vec<(usize, usize, (f64, f64, f64, f64), f64)> {
+        let (nc, ng) = (self.categories.len(), self.groups.len());
+        let mut out = Vec::new();
+        for (g, group) in self.groups.iter().enumerate() {
+            for (c, v) in group.values.iter().enumerate() {
+                if let Some(v) = v {
+                    out.push((g, c, l.bar(c, nc, g, ng, *v), *v));
+                }
+            }
+        }
+        out
+    }
+
+    /// The chart as SVG text: one `<rect class="bar">` per present value, with its group,
+    /// category and value in a `<title>`.
+    pub fn svg(&self, width: u32, height: u32) -> Result<String, PlotError> {
+        self.check()?;
+        check_size(width, height)?;
+        let l = BarLayout::new(self, width, height, 7.0, 14.0);
+        let mut o = String::new();
+        let _ = writeln!(
+            o,
+            r#"<?xml version="1.0" encoding="UTF-8"?>
+<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="12">
+<rect x="0" y="0" width="{width}" height="{height}" fill="white"/>
+<text x="{:.1}" y="{:.1}" font-size="15" text-anchor="middle">{}</text>"#,
+            0.5 * (l.x0 + l.x1),
+            1.3 * l.line_h,
+            escape(&self.title)
+        );
+        o.push_str("<g class=\"grid\" stroke=\"#e0e0e0\" stroke-width=\"1\">\n");
+        for &t in &l.y.ticks {
+            let y = l.py(t);
+            let _ = writeln!(
+                o,
+                r#"<line x1="{:.2}" y1="{y:.2}" x2="{:.2}" y2="{y:.2}"/>"#,
+                l.x0, l.x1
+            );
+        }
+        o.push_str("</g>\n<g class=\"bars\" stroke=\"none\">\n");
+        for (g, c, (x0, y0, x1, y1), v) in self.bars(&l) {
+            let _ = writeln!(
+                o,
+                r#"<rect class="bar" x="{x0:.2}" y="{y0:.2}" width="{:.2}" height="{:.2}" fill="{}"><title>{}, {}: {v}</title></rect>"#,
+                x1 - x0,
+                y1 - y0,
+                style(g).0.hex(),
+                escape(&self.groups[g].name),
+                escape(&self.categories[c])
+            );
+        }
+        o.push_str("</g>\n<g class=\"axes\" stroke=\"black\" stroke-width=\"1\">\n");
+        let _ = writeln!(
+            o,
+            r#"<line x1="{0:.2}" y1="{1:.2}" x2="{2:.2}" y2="{1:.2}"/>
+<line x1="{0:.2}" y1="{1:.2}" x2="{0:.2}" y2="{3:.2}"/>"#,
+            l.x0, l.y1, l.x1, l.y0
+        );
+        for &t in &l.y.ticks {
+            let y = l.py(t);
+            let _ = writeln!(
+                o,
+                r#"<line x1="{:.2}" y1="{y:.2}" x2="{:.2}" y2="{y:.2}"/>"#,
+                l.x0 - 5.0,
+                l.x0
+            );
+        }
+        o.push_str("</g>\n<g class=\"labels\">\n");
+        let nc = self.categories.len();
+        for (c, name) in self.categories.iter().enumerate() {
+            let (left, w) = l.slot(c, nc);
+            let _ = writeln!(
+                o,
+                r#"<text class="category" x="{:.2}" y="{:.2}" text-anchor="middle">{}</text>"#,
+                left + 0.5 * w,
+                l.label_y(c),
+                escape(name)
+            );
+        }
+        for &t in &l.y.ticks {
+            let _ = writeln!(
+                o,
+                r#"<text x="{:.2}" y="{:.2}" text-anchor="end">{}</text>"#,
+                l.x0 - 8.0,
+                l.py(t) + 4.0,
+                l.y.label(t)
+            );
+        }
+        let _ = writeln!(
+            o,
+            r#"<text x="{:.2}" y="{:.2}" text-anchor="middle">{}</text>
+<text x="{:.2}" y="{:.2}" text-anchor="middle" transform="rotate(-90 {:.2} {:.2})">{}</text>"#,
+            0.5 * (l.x0 + l.x1),
+            l.height - 0.8 * l.line_h,
+            escape(&self.x_label),
+            l.line_h,
+            0.5 * (l.y0 + l.y1),
+            l.line_h,
+            0.5 * (l.y0 + l.y1),
+            escape(&self.y_label)
+        );
+        o.push_str("</g>\n<g class=\"legend\">\n");
+        for (k, g) in self.groups.iter().enumerate() {
+            let (x, y) = l.legend_at(k);
+            let _ = writeln!(
+                o,
+                r#"<rect x="{x:.2}" y="{:.2}" width="{:.2}" height="{:.2}" fill="{}"/>
+<text x="{:.2}" y="{:.2}">{}</text>"#,
+                y + 0.15 * l.line_h,
+                3.0 * l.char_w,
+                0.7 * l.line_h,
+                style(k).0.hex(),
+                x + 3.0 * l.char_w + 6.0,
+                y + 0.5 * l.line_h + 4.0,
+                escape(&g.name)
+            );
+        }
+        o.push_str("</g>\n</svg>\n");
+        Ok(o)
+    }
+
+    /// The chart as PNG bytes (8-bit RGB), rasterised with the line charts' canvas and font.
+    pub fn png(&self, width: u32, height: u32) -> Result<Vec<u8>, PlotError> {
+        self.check()?;
+        check_size(width, height)?;
+        let scale = if height >= 600 { 2 } else { 1 };
+        let cw = f64::from(6 * scale);
+        let l = BarLayout::new(self, width, height, cw, f64::from(10 * scale));
+        let mut c = Canvas::new(width as usize, height as usize);
+        let grey = Rgb([0xe0, 0xe0, 0xe0]);
+        let line_w = f64::from(scale);
+        for &t in &l.y.ticks {
+            let y = l.py(t);
+            c.stroke(&[(l.x0, y), (l.x1, y)], line_w, grey, false);
+        }
+        for (g, _, (x0, y0, x1, y1), _) in self.bars(&l) {
+            c.fill_polygon(&[(x0, y0), (x1, y0), (x1, y1), (x0, y1)], style(g).0, 1.0);
+        }
+        c.stroke(
+            &[(l.x0, l.y0), (l.x0, l.y1), (l.x1, l.y1)],
+            line_w,
+            Rgb::BLACK,
+            false,
+        );
+        let tick = 5.0 * f64::from(scale);
+        let gh = f64::from(7 * scale);
+        let wide = |text: &str| text.chars().count() as f64 * cw;
+        for &t in &l.y.ticks {
+            let y = l.py(t);
+            c.stroke(&[(l.x0 - tick, y), (l.x0, y)], line_w, Rgb::BLACK, false);
+            let text = l.y.label(t);
+            c.text(
+                &text,
+                l.x0 - tick - 4.0 - wide(&text),
+                y - 0.5 * gh,
+                scale,
+                Rgb::BLACK,
+            );
+        }
+        let nc = self.categories.len();
+        for (k, name) in self.categories.iter().enumerate() {
+            let (left, w) = l.slot(k, nc);
+            c.text(
+                name,
+                left + 0.5 * (w - wide(name)),
+                l.label_y(k) - gh,
+                scale,
+                Rgb::BLACK,
+            );
+        }
+        c.text(
+            &self.title,
+            0.5 * (l.x0 + l.x1 - wide(&self.title)),
+            0.6 * l.line_h,
+            scale,
+            Rgb::BLACK,
+        );
+        c.text(
+            &self.x_label,
+            0.5 * (l.x0 + l.x1 - wide(&self.x_label)),
+            l.height - 1.5 * l.line_h,
+            scale,
+            Rgb::BLACK,
+        );
+        c.text_up(
+            &self.y_label,
+            0.4 * l.line_h,
+            0.5 * (l.y0 + l.y1 + wide(&self.y_label)),
+            scale,
+            Rgb::BLACK,
+        );
+        for (k, g) in self.groups.iter().enumerate() {
+            let (x, y) = l.legend_at(k);
+            let (top, bottom) = (y + 0.15 * l.line_h, y + 0.85 * l.line_h);
+            c.fill_polygon(
+                &[
+                    (x, top),
+                    (x + 3.0 * cw, top),
+                    (x + 3.0 * cw, bottom),
+                    (x, bottom),
+                ],
+                style(k).0,
+                1.0,
+            );
+            c.text(
+                &g.name,
+                x + 4.0 * cw,
+                y + 0.5 * l.line_h - 0.5 * gh,
+                scale,
+                Rgb::BLACK,
+            );
+        }
+        c.to_png()
+    }
+
+    /// Writes `<stem>.svg` ([`SVG_SIZE`]) and `<stem>.png` ([`PNG_SIZE`]) into `dir`,
+    /// atomically; returns their paths.
+    pub fn write(&self, dir: &Path, stem: &str) -> Result<[PathBuf; 2], CliError> {
+        let svg = self.svg(SVG_SIZE.0, SVG_SIZE.1)?;
+        let png = self.png(PNG_SIZE.0, PNG_SIZE.1)?;
+        let (svg_path, png_path) = (
+            dir.join(format!("{stem}.svg")),
+            dir.join(format!("{stem}.png")),
+        );
+        write_atomic(&svg_path, svg.as_bytes())?;
+        write_atomic(&png_path, &png)?;
+        Ok([svg_path, png_path])
+    }
+}
+
 /// XML text and attribute escaping.
 fn escape(text: &str) -> String {
     let mut out = String::with_capacity(text.len());
@@ -1088,5 +1495,91 @@ mod tests {
             assert!(glyph(ch).is_some(), "{ch}");
         }
         assert!(glyph('€').is_none());
+    }
+}
+
+#[cfg(test)]
+mod bar_tests {
+    use super::*;
+
+    fn chart() -> BarChart {
+        BarChart::new(
+            "Success rate per object",
+            "test object",
+            "success rate",
+            vec!["mug".into(), "kettle_with_a_long_name".into(), "pan".into()],
+        )
+        .with_group(Bars::new("al-mrf", vec![Some(0.75), Some(0.5), None]))
+        .with_group(Bars::new(
+            "logistic",
+            vec![Some(0.25), Some(0.0), Some(1.0)],
+        ))
+    }
+
+    fn decode(bytes: Vec<u8>) -> (u32, u32, Vec<u8>) {
+        let mut reader = png::Decoder::new(std::io::Cursor::new(bytes))
+            .read_info()
+            .unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        (info.width, info.height, buf)
+    }
+
+    #[test]
+    fn svg_has_one_rect_per_present_value_scaled_to_the_axis() {
+        let c = chart();
+        let svg = c.svg(800, 500).unwrap();
+        assert_eq!(svg.matches("class=\"bar\"").count(), 5);
+        assert_eq!(svg.matches("class=\"category\"").count(), 3);
+        assert!(svg.contains("<title>al-mrf, mug: 0.75</title>"));
+        // Heights proportional to the values: 1.0 is four times 0.25, and 0 has no height.
+        let l = BarLayout::new(&c, 800, 500, 7.0, 14.0);
+        let h = |v: f64| {
+            let (_, top, _, bottom) = l.bar(0, 3, 0, 2, v);
+            bottom - top
+        };
+        assert!((h(1.0) - 4.0 * h(0.25)).abs() < 1e-9);
+        assert_eq!(h(0.0), 0.0);
+        // The bars of one category sit side by side inside its slot.
+        let (a, b) = (l.bar(1, 3, 0, 2, 0.5), l.bar(1, 3, 1, 2, 0.5));
+        let (left, w) = l.slot(1, 3);
+        assert!(a.0 >= left && (a.2 - b.0).abs() < 1e-9 && b.2 <= left + w);
+    }
+
+    #[test]
+    fn png_decodes_to_its_size_with_the_group_colours_at_the_bars() {
+        let c = chart();
+        let (w, h, buf) = decode(c.png(1200, 750).unwrap());
+        assert_eq!((w, h), (1200, 750));
+        let l = BarLayout::new(&c, 1200, 750, 12.0, 20.0);
+        for (g, cat, v) in [(0usize, 0usize, 0.75), (1, 2, 1.0)] {
+            let (x0, y0, x1, y1) = l.bar(cat, 3, g, 2, v);
+            let (x, y) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+            let i = 3 * (y as usize * w as usize + x as usize);
+            assert_eq!(&buf[i..i + 3], &style(g).0.0, "group {g} category {cat}");
+        }
+        // Where a value is missing the slot stays background.
+        let (x0, _, x1, _) = l.bar(2, 3, 0, 2, 1.0);
+        let (x, y) = (0.5 * (x0 + x1), l.py(0.5));
+        let i = 3 * (y as usize * w as usize + x as usize);
+        assert!(buf[i..i + 3].iter().all(|&v| v >= 0xe0));
+    }
+
+    #[test]
+    fn bad_bar_charts_are_errors() {
+        let mut c = chart();
+        c.groups[1].values.pop();
+        assert!(matches!(c.check(), Err(PlotError::LengthMismatch { .. })));
+        let mut c = chart();
+        c.groups[0].values[1] = Some(f64::NAN);
+        assert!(matches!(
+            c.svg(800, 500),
+            Err(PlotError::NonFinite { index: 1, .. })
+        ));
+        let c = BarChart::new("", "", "", vec!["a".into()]);
+        assert_eq!(c.check(), Err(PlotError::NoSeries));
+        let c = BarChart::new("", "", "", vec![]).with_group(Bars::new("g", vec![]));
+        assert!(matches!(c.check(), Err(PlotError::EmptySeries { .. })));
+        assert!(matches!(chart().png(10, 10), Err(PlotError::Size { .. })));
     }
 }
