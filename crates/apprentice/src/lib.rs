@@ -43,7 +43,10 @@ pub use fit::{FitParams, FitProblem, FitResult, ValidFitParams, fit, objective};
 pub use almrf::{AlMrf, AlMrfParams, LearnReport, Parametrisation, ValidAlMrfParams};
 
 // plan re-exports
-pub use plan::{Plan, PlannedStep, map_labelling, plan_layers, sample_labelling, unary_argmin};
+pub use plan::{
+    EXACT_MAP_LABELLINGS, Plan, PlannedStep, map_labelling, plan_layers, sample_labelling,
+    unary_argmin,
+};
 
 // maxent re-exports
 pub use maxent::{

@@ -13,7 +13,10 @@
 //! and a truncated move is accepted only if the true energy does not rise), started from the
 //! unary argmax, so the returned labelling is never worse than the per-state greedy one. A step
 //! without edges (a singleton layer, or λ = 0) is solved exactly by the argmax and needs no
-//! graph cut. The sampling variant draws each step from its distribution `∝ exp(score)` with
+//! graph cut; a connected component with at most [`EXACT_MAP_LABELLINGS`] joint labellings is
+//! minimised exactly by enumeration (α-expansion is exact only for submodular binary moves,
+//! which the μ tables need not give), the large components (the grasp's point and pair
+//! layers, a gridworld) by α-expansion. The sampling variant draws each step from its distribution `∝ exp(score)` with
 //! mrf-infer's [`GibbsSampler`] instead (a stochastic Markov field policy).
 //!
 //! The pieces are generic: [`plan_layers`] runs the backward loop over any step builder and any
@@ -21,8 +24,8 @@
 //! the clamped labels) and [`sample_labelling`] are the two solvers.
 
 use mrf_infer::{
-    Edge, Expansion, GibbsParams, GibbsSampler, Label, MinimizeParams, NonSubmodular, PairwiseCost,
-    PairwiseMrf, minimize,
+    Edge, Exact, ExactMethod, ExactParams, Expansion, GibbsParams, GibbsSampler, Label,
+    MinimizeParams, NonSubmodular, PairwiseCost, PairwiseMrf, minimize, site_components,
 };
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
@@ -100,18 +103,29 @@ pub fn unary_argmin(mrf: &PairwiseMrf) -> Vec<Label> {
         .collect()
 }
 
-/// The MAP labelling of `mrf` (minimum energy) by α-expansion from the unary argmin (module
-/// docs), with its energy. Sites with `fixed[p] = Some(a)` keep label `a`: the others get the
-/// MAP of the conditional model (their unaries absorb the edges to clamped sites). A model
-/// without edges (after clamping) is solved exactly by the argmin. Errors: `fixed` of the wrong
-/// length or with a label out of range.
+/// Components of at most this many joint labellings are minimised exactly (enumeration in
+/// Gray-code order, mrf-infer's [`Exact`]) instead of by α-expansion: `2^12` labellings of
+/// `O(deg)` each cost less than a few expansion sweeps, and α-expansion with the non-metric μ
+/// tables of Eq. 3 is only a local method.
+pub const EXACT_MAP_LABELLINGS: u64 = 1 << 12;
+
+/// The MAP labelling of `mrf` (minimum energy), with its energy: per connected component,
+/// exactly where the component has at most [`EXACT_MAP_LABELLINGS`] joint labellings (a
+/// singleton is its argmin), by α-expansion from the unary argmin elsewhere (module docs).
+/// Sites with `fixed[p] = Some(a)` keep label `a`; the others get the MAP of the conditional
+/// model (their unaries absorb the edges to clamped sites). Errors: `fixed` of the wrong
+/// length or with a label out of range, and the engine's.
 pub fn map_labelling(mrf: &PairwiseMrf, fixed: Option<&[Option<u32>]>) -> Result<(Vec<u32>, f64)> {
-    let Some(fixed) = fixed.filter(|f| f.iter().any(Option::is_some)) else {
-        let labels = minimize_from_argmin(mrf)?;
-        let e = mrf.energy(&labels)?;
-        return Ok((labels, e));
-    };
     let n = mrf.num_sites();
+    let fixed = match fixed {
+        Some(f) if f.iter().any(Option::is_some) => f,
+        Some(f) if f.len() != n => return Err(ApprenticeError::len("clamped labels", n, f.len())),
+        _ => {
+            let labels = solve_map(mrf)?;
+            let e = mrf.energy(&labels)?;
+            return Ok((labels, e));
+        }
+    };
     if fixed.len() != n {
         return Err(ApprenticeError::len("clamped labels", n, fixed.len()));
     }
@@ -127,65 +141,122 @@ pub fn map_labelling(mrf: &PairwiseMrf, fixed: Option<&[Option<u32>]>) -> Result
             ));
         }
     }
-    let mut local = vec![u32::MAX; n];
-    let mut free = Vec::new();
-    for p in 0..n {
-        if fixed[p].is_none() {
-            local[p] = free.len() as u32;
-            free.push(p);
-        }
-    }
+    let keep: Vec<bool> = fixed.iter().map(Option::is_none).collect();
     let mut labels: Vec<u32> = fixed.iter().map(|f| f.unwrap_or(0)).collect();
-    if !free.is_empty() {
-        // Conditional model: unary of a free site plus its edges to clamped sites at their
-        // labels; edges among free sites unchanged.
-        let mut counts = Vec::with_capacity(free.len());
-        let mut unary = Vec::new();
-        for &p in &free {
-            let l = mrf.num_labels(p);
-            counts.push(l as u32);
-            let start = unary.len();
-            unary.extend_from_slice(mrf.unary(p));
-            for nb in mrf.neighbors(p) {
-                if let Some(b) = fixed[nb.site as usize] {
-                    for a in 0..l {
-                        unary[start + a] += mrf.pairwise_from(nb, a as Label, b);
-                    }
-                }
-            }
-        }
-        let mut edges = Vec::new();
-        let mut offsets = vec![0usize];
-        let mut values = Vec::new();
-        for (e, edge) in mrf.edges().iter().enumerate() {
-            let (i, j) = (edge.i as usize, edge.j as usize);
-            if fixed[i].is_none() && fixed[j].is_none() {
-                let (li, lj) = (mrf.num_labels(i), mrf.num_labels(j));
-                for a in 0..li {
-                    for b in 0..lj {
-                        values.push(mrf.pairwise(e, a as Label, b as Label));
-                    }
-                }
-                offsets.push(values.len());
-                edges.push(Edge::new(local[i], local[j], 1.0));
-            }
-        }
-        let cond = PairwiseMrf::new(
-            counts,
-            unary,
-            edges,
-            PairwiseCost::PerEdge { offsets, values },
-        )?;
-        let x = minimize_from_argmin(&cond)?;
-        for (k, &p) in free.iter().enumerate() {
-            labels[p] = x[k];
+    if let Some((cond, sites)) = restrict(mrf, &keep, fixed)? {
+        let x = solve_map(&cond)?;
+        for (&p, &a) in sites.iter().zip(&x) {
+            labels[p] = a;
         }
     }
     let e = mrf.energy(&labels)?;
     Ok((labels, e))
 }
 
-fn minimize_from_argmin(mrf: &PairwiseMrf) -> Result<Vec<u32>> {
+/// The model over the sites with `keep[p]`, each unary absorbing its edges to sites with a
+/// `fixed` label (the conditional model given them); edges to sites neither kept nor fixed are
+/// dropped (callers split along components, where there are none). `None` if nothing is kept.
+fn restrict(
+    mrf: &PairwiseMrf,
+    keep: &[bool],
+    fixed: &[Option<u32>],
+) -> Result<Option<(PairwiseMrf, Vec<usize>)>> {
+    let n = mrf.num_sites();
+    let mut local = vec![u32::MAX; n];
+    let mut sites = Vec::new();
+    for p in 0..n {
+        if keep[p] {
+            local[p] = sites.len() as u32;
+            sites.push(p);
+        }
+    }
+    if sites.is_empty() {
+        return Ok(None);
+    }
+    let mut counts = Vec::with_capacity(sites.len());
+    let mut unary = Vec::new();
+    for &p in &sites {
+        let l = mrf.num_labels(p);
+        counts.push(l as u32);
+        let start = unary.len();
+        unary.extend_from_slice(mrf.unary(p));
+        for nb in mrf.neighbors(p) {
+            if let Some(b) = fixed.get(nb.site as usize).copied().flatten() {
+                for a in 0..l {
+                    unary[start + a] += mrf.pairwise_from(nb, a as Label, b);
+                }
+            }
+        }
+    }
+    let mut edges = Vec::new();
+    let mut offsets = vec![0usize];
+    let mut values = Vec::new();
+    for (e, edge) in mrf.edges().iter().enumerate() {
+        let (i, j) = (edge.i as usize, edge.j as usize);
+        if keep[i] && keep[j] {
+            let (li, lj) = (mrf.num_labels(i), mrf.num_labels(j));
+            for a in 0..li {
+                for b in 0..lj {
+                    values.push(mrf.pairwise(e, a as Label, b as Label));
+                }
+            }
+            offsets.push(values.len());
+            edges.push(Edge::new(local[i], local[j], 1.0));
+        }
+    }
+    let cost = PairwiseCost::PerEdge { offsets, values };
+    Ok(Some((PairwiseMrf::new(counts, unary, edges, cost)?, sites)))
+}
+
+/// Exact on small components, α-expansion on the rest (see [`map_labelling`]).
+fn solve_map(mrf: &PairwiseMrf) -> Result<Vec<u32>> {
+    if mrf.edges().is_empty() {
+        return Ok(unary_argmin(mrf));
+    }
+    let (count, comp) = site_components(mrf)?;
+    let mut size = vec![1u64; count];
+    for p in 0..mrf.num_sites() {
+        let c = comp[p] as usize;
+        size[c] = size[c].saturating_mul(mrf.num_labels(p) as u64);
+    }
+    let small: Vec<bool> = size.iter().map(|&s| s <= EXACT_MAP_LABELLINGS).collect();
+    let exact = || -> Result<Exact> {
+        let p = ExactParams::default()
+            .method(ExactMethod::Enumerate)
+            .max_labellings(EXACT_MAP_LABELLINGS)
+            .check()?;
+        Ok(Exact::new(&p))
+    };
+    if small.iter().all(|&s| s) {
+        return Ok(exact()?.solve(mrf)?);
+    }
+    if !small.iter().any(|&s| s) {
+        return expansion_from_argmin(mrf);
+    }
+    let n = mrf.num_sites();
+    let mut labels = vec![0u32; n];
+    let none = vec![None; n];
+    for part_small in [true, false] {
+        let keep: Vec<bool> = (0..n)
+            .map(|p| small[comp[p] as usize] == part_small)
+            .collect();
+        if let Some((part, sites)) = restrict(mrf, &keep, &none)? {
+            let x = if part_small {
+                exact()?.solve(&part)?
+            } else {
+                expansion_from_argmin(&part)?
+            };
+            for (&p, &a) in sites.iter().zip(&x) {
+                labels[p] = a;
+            }
+        }
+    }
+    Ok(labels)
+}
+
+/// α-expansion ([`NonSubmodular::Truncate`]) from the unary argmin, as policy-search's
+/// `MrfPolicy::map`: never worse than its start.
+fn expansion_from_argmin(mrf: &PairwiseMrf) -> Result<Vec<u32>> {
     let start = unary_argmin(mrf);
     if mrf.edges().is_empty() {
         return Ok(start);

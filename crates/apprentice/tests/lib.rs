@@ -4,3 +4,6 @@ mod grasp;
 mod almrf;
 mod step;
 mod likelihood;
+mod plan;
+mod proposition1;
+mod layered;
