@@ -50,8 +50,8 @@ pub use plan::{
 
 // maxent re-exports
 pub use maxent::{
-    MaxEntIrl, MaxEntParams, MaxEntReport, SoftSolution, ValidMaxEntParams, maxent_objective,
-    soft_backward, visitation,
+    MaxEntIrl, MaxEntParams, MaxEntReport, PolicyAndValues, SoftSolution, ValidMaxEntParams,
+    maxent_objective, soft_backward, visitation,
 };
 
 // grasp re-exports

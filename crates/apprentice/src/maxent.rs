@@ -267,6 +267,11 @@ fn visitation_unchecked(
     out
 }
 
+/// A deterministic non-stationary policy (`policy[t][s]`, the action at state `s` of layer
+/// `t`) with its state–action values (rows per layer), as [`LayeredMdp::optimal_policy`]
+/// returns them.
+pub type PolicyAndValues = (Vec<Vec<u32>>, Vec<Vec<f64>>);
+
 /// Hyper-parameters of [`MaxEntIrl::learn`] (builder; [`MaxEntParams::check`] validates).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MaxEntParams {
@@ -551,6 +556,9 @@ pub fn maxent_objective(
     Ok(evaluate(&prepared, total, theta, l2))
 }
 
+/// A point with its cost and gradient.
+type Evaluated = (Vec<f64>, f64, Vec<f64>);
+
 /// The argmin problem. The line search asks for the cost and the gradient of the same point
 /// separately; both come from one evaluation, cached.
 struct Problem<'a> {
@@ -558,9 +566,9 @@ struct Problem<'a> {
     total: usize,
     l2: f64,
     /// The last point evaluated, with its cost and gradient.
-    last: Mutex<Option<(Vec<f64>, f64, Vec<f64>)>>,
+    last: Mutex<Option<Evaluated>>,
     /// The best point evaluated (lowest cost), for an optimiser that fails late.
-    best: Mutex<Option<(Vec<f64>, f64, Vec<f64>)>>,
+    best: Mutex<Option<Evaluated>>,
 }
 
 impl Problem<'_> {
@@ -731,7 +739,7 @@ impl MaxEntIrl {
 
     /// The optimal deterministic policy under the learned reward `θ·φ` on `mdp` (hard backward
     /// induction, [`LayeredMdp::optimal_policy`]) and its state–action values.
-    pub fn plan(&self, mdp: &LayeredMdp) -> Result<(Vec<Vec<u32>>, Vec<Vec<f64>>)> {
+    pub fn plan(&self, mdp: &LayeredMdp) -> Result<PolicyAndValues> {
         mdp.optimal_policy(&mdp.rewards(&self.theta)?)
     }
 

@@ -602,7 +602,7 @@ fn timing_grasp_sized_objective() {
         LayeredMdp::new(d, 1.0, layers, vec![1.0]).unwrap()
     };
     let mdps: Vec<LayeredMdp> = (0..4).map(|_| view(&mut rng)).collect();
-    let demos = vec![Trajectory {
+    let demos = [Trajectory {
         steps: vec![(0, 3), (3, 2), (26, 0)],
     }];
     let data: Vec<(&LayeredMdp, &[Trajectory])> = mdps.iter().map(|m| (m, &demos[..])).collect();

@@ -38,6 +38,9 @@ pub enum CliError {
     /// An error from policy search (the experiments of `mfp cartpole` and `mfp gridworld`).
     #[error(transparent)]
     Search(policy_search::SearchError),
+    /// An error from apprenticeship learning (`mfp gridworld --irl`).
+    #[error(transparent)]
+    Apprentice(apprentice::ApprenticeError),
     /// A figure could not be drawn.
     #[error(transparent)]
     Plot(crate::plot::PlotError),

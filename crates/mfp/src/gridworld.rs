@@ -69,7 +69,7 @@ pub enum FamilyChoice {
 }
 
 impl FamilyChoice {
-    fn families(self) -> Vec<GridFamily> {
+    pub(crate) fn families(self) -> Vec<GridFamily> {
         match self {
             FamilyChoice::Smooth => vec![GridFamily::Smooth],
             FamilyChoice::Nonsmooth => vec![GridFamily::Rough],
@@ -111,9 +111,26 @@ pub struct GridworldOptions {
     /// 50 trials.
     #[arg(long)]
     pub full: bool,
-    /// Output folder for metrics.json, regret_FAMILY.{svg,png}, config.toml and report.md.
+    /// Output folder for metrics.json, regret_FAMILY.{svg,png}, config.toml and report.md
+    /// (with --irl: irl_FAMILY.{svg,png}).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Apprenticeship learning instead (crate::gridworld_irl): AL-MRF against MaxEnt IRL from
+    /// demonstrations of the optimal policy.
+    #[arg(long, conflicts_with_all = ["episodes", "eps"])]
+    pub irl: bool,
+    /// With --irl: the numbers of demonstrations, comma-separated or repeated.
+    #[arg(long, value_delimiter = ',', num_args = 1.., requires = "irl",
+          default_values_t = crate::gridworld_irl::DEFAULT_DEMOS)]
+    pub demos: Vec<usize>,
+    /// With --irl: the L2 weights every method is tuned over, comma-separated or repeated
+    /// (one value: no tuning).
+    #[arg(long, value_delimiter = ',', num_args = 1.., allow_negative_numbers = true,
+          requires = "irl", default_values_t = crate::gridworld_irl::DEFAULT_L2)]
+    pub l2: Vec<f64>,
+    /// With --irl: tuning trials (seeds apart from the measured ones).
+    #[arg(long, requires = "irl", default_value_t = crate::gridworld_irl::DEFAULT_TUNE_TRIALS)]
+    pub tune_trials: usize,
 }
 
 impl Default for GridworldOptions {
@@ -127,6 +144,10 @@ impl Default for GridworldOptions {
             family: FamilyChoice::Both,
             full: false,
             out: None,
+            irl: false,
+            demos: crate::gridworld_irl::DEFAULT_DEMOS.to_vec(),
+            l2: crate::gridworld_irl::DEFAULT_L2.to_vec(),
+            tune_trials: crate::gridworld_irl::DEFAULT_TUNE_TRIALS,
         }
     }
 }
@@ -152,6 +173,9 @@ struct FamilyRuns {
 
 /// `mfp gridworld` (module docs).
 pub fn gridworld(opts: &GridworldOptions) -> Result<GridworldResult, CliError> {
+    if opts.irl {
+        return crate::gridworld_irl::gridworld_irl(opts);
+    }
     let trials = opts.trials.unwrap_or(if opts.full {
         FULL_TRIALS
     } else {

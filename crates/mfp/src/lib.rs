@@ -12,6 +12,7 @@ pub mod experiment;
 pub mod grasp;
 pub mod grasp_experiment;
 pub mod gridworld;
+pub mod gridworld_irl;
 pub mod instances;
 pub mod plot;
 

@@ -339,3 +339,93 @@ fn gridworld_refuses_bad_input() {
     assert_refused(&["gridworld", "--eps", "-0.1"], "negative ε");
     assert_refused(&["gridworld", "--size", "1"], "a 1 × 1 grid");
 }
+
+/// The methods of `mfp gridworld --irl`.
+const IRL_METHODS: [&str; 3] = ["al-mrf", "maxent-irl", "al-mrf-lambda0"];
+
+#[test]
+fn gridworld_irl_json_contract_out_and_reproducibility() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("irl");
+    let args = [
+        "gridworld",
+        "--irl",
+        "--trials",
+        "2",
+        "--size",
+        "4",
+        "--demos",
+        "2,1",
+        "--tune-trials",
+        "1",
+        "--json",
+    ];
+    let v = last_json(&mfp(&args));
+    assert_eq!(v["experiment"], "gridworld-irl");
+    assert_eq!(v["trials"], 2);
+    assert_eq!(v["demos"], serde_json::json!([1, 2]), "sorted counts");
+    let methods = v["methods"].as_object().expect("a methods object");
+    assert_eq!(methods.len(), 6);
+    for f in ["smooth", "nonsmooth"] {
+        for m in IRL_METHODS {
+            let e = &v["methods"][format!("{f}/{m}")];
+            assert_eq!(e["demos"], serde_json::json!([1, 2]), "{f}/{m}");
+            let mean = e["mean_value"].as_array().expect("mean_value");
+            let se = e["stderr"].as_array().expect("stderr");
+            assert_eq!((mean.len(), se.len()), (2, 2), "{f}/{m}");
+            for (x, s) in mean.iter().zip(se) {
+                let (x, s) = (x.as_f64().unwrap(), s.as_f64().unwrap());
+                // Normalised: nothing beats the optimal policy; well below 0 would be a policy
+                // far worse than the uniform one.
+                assert!(x <= 1.0 + 1e-9 && x > -5.0, "{f}/{m}: {x}");
+                assert!(s >= 0.0 && s.is_finite(), "{f}/{m}: {s}");
+            }
+        }
+    }
+    assert_eq!(
+        v,
+        last_json(&mfp_threads(&args, 1)),
+        "the same seed gives the same JSON, whatever the thread count"
+    );
+
+    let mut with_out: Vec<&str> = args.to_vec();
+    with_out.extend(["--family", "smooth", "--out", out.to_str().unwrap()]);
+    let w = last_json(&mfp(&with_out));
+    for m in IRL_METHODS {
+        let key = format!("smooth/{m}");
+        assert_eq!(w["methods"][&key], v["methods"][&key], "{key}");
+    }
+    let metrics: Value = serde_json::from_str(&read(&out.join("metrics.json"))).unwrap();
+    for m in IRL_METHODS {
+        let d = &metrics["details"][format!("smooth/{m}")];
+        assert_eq!(d["per_trial_value"].as_array().unwrap().len(), 2, "{m}");
+        assert!(d["l2"].is_f64(), "{m}");
+        assert_eq!(d["tuning_mean_value"].as_array().unwrap().len(), 3, "{m}");
+    }
+    let svg = read(&out.join("irl_smooth.svg"));
+    assert_eq!(svg.matches("<path ").count(), 3, "one line per method");
+    assert_eq!(png_size(&out.join("irl_smooth.png")), mfp::plot::PNG_SIZE);
+    assert!(!out.join("irl_nonsmooth.svg").exists());
+    let config: toml::Table = toml::from_str(&read(&out.join("config.toml"))).unwrap();
+    assert_eq!(config["run"]["size"].as_integer(), Some(4));
+    assert_eq!(config["run"]["irl"].as_bool(), Some(true));
+    let report = read(&out.join("report.md"));
+    for m in IRL_METHODS {
+        assert!(report.contains(m), "report.md names {m}");
+    }
+    assert!(report.contains("**The target**"));
+}
+
+#[test]
+fn gridworld_irl_refuses_bad_input() {
+    assert_refused(&["gridworld", "--irl", "--trials", "0"], "zero trials");
+    assert_refused(&["gridworld", "--irl", "--demos", "0"], "zero demonstrations");
+    assert_refused(&["gridworld", "--irl", "--demos", "2,2"], "repeated count");
+    assert_refused(&["gridworld", "--irl", "--l2", "-1"], "negative L2 weight");
+    assert_refused(&["gridworld", "--irl", "--l2", "0.1,0.1"], "repeated L2 weight");
+    assert_refused(
+        &["gridworld", "--irl", "--tune-trials", "0"],
+        "tuning without trials",
+    );
+    assert_refused(&["gridworld", "--irl", "--size", "1"], "a 1 × 1 grid");
+}
