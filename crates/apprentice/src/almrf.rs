@@ -43,7 +43,7 @@
 //!
 //! Data are `(MDP, expert labels)` pairs; several MDPs (the grasp's training views) add their
 //! log-likelihoods with one shared `w` (simplified parametrisation). The objective, minimised
-//! with L-BFGS by [`crate::fit`], is
+//! with L-BFGS by [`crate::fit()`], is
 //! `J(w) = −Σ_data weight · Σ_{t ∈ layers} log P(π_t^E | π′) + ½ Σ_p l2_p w_p²`.
 //!
 //! - **Every state labelled** (the grasp): `π′` is the expert's policy, each contributing
@@ -983,8 +983,10 @@ impl AlMrf {
     }
 
     /// Algorithm 2 (module docs of [`crate::plan`]): the MAP policy of every step, backwards,
-    /// by α-expansion, with the Q-rows under the planned π′. Errors: an MDP that does not match
-    /// the model, and the inference engine's.
+    /// by α-expansion (exactly on small components), with the Q-rows under the planned π′ in
+    /// [`Plan::q`]: `Q_θᵗ(s, a) = θ·Φᵗ(s, a)` (simplified), `θ^{t,s}·Φᵗ(s, a)` (general), and
+    /// `θ·φ(s, a)` with the γ switch off (Q at γ = 0). Errors: an MDP that does not match the
+    /// model, and the inference engine's.
     pub fn plan(&self, mdp: &LayeredMdp) -> Result<Plan> {
         self.plan_clamped(mdp, None)
     }
