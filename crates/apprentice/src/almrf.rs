@@ -350,11 +350,13 @@ pub struct LearnReport {
     pub seconds: f64,
     /// Fits run (1 with every state labelled, or when π′ does not matter).
     pub rounds: usize,
-    /// After each fit but the last (or after each, when the alternation stopped early), how
-    /// many unlabelled states of layers `1..H` changed action in the re-planned π′.
+    /// With re-planning (partial labels at later layers, γ on): after each fit, how many
+    /// unlabelled states of layers `1..H` changed action when π′ was re-planned under the new
+    /// weights. Empty without re-planning.
     pub policy_changes: Vec<usize>,
-    /// Whether the alternation stopped because π′ no longer changed (or nothing was
-    /// unlabelled), rather than at the round limit.
+    /// `true` if the last re-plan changed nothing, or nothing needed re-planning; `false` if the
+    /// round limit came first (the weights are then those fitted under the π′ before the last
+    /// re-plan).
     pub settled: bool,
     /// Nodes (labelled states) per layer in the likelihood, summed over the data.
     pub nodes_per_layer: Vec<usize>,
