@@ -29,7 +29,7 @@
 //!   learned reward ([`MaxEntIrl::plan`]). `al-mrf-lambda0`: [`AlMrfParams::no_lambda`], the
 //!   ablation without pairwise terms.
 //! - **Regularisation, the same budget for every method.** One L2 weight `l2` per method, chosen
-//!   from the grid `--l2` (default 0.01, 0.1, 1) on `--tune-trials` tuning trials (default 3)
+//!   from the grid `--l2` (default 0.01, 0.1, 1) on `--tune-trials` tuning trials (default 5)
 //!   whose seeds are disjoint from the measured ones: the value with the highest mean normalised
 //!   value over those trials and every `n` (ties to the first). The same `l2` means the same
 //!   prior for every method — a penalty `(l2/2)‖w‖²` against the *total* log-likelihood of the
@@ -87,7 +87,7 @@ pub const DEFAULT_DEMOS: [usize; 5] = [1, 2, 3, 5, 10];
 /// The L2 grid by default.
 pub const DEFAULT_L2: [f64; 3] = [0.01, 0.1, 1.0];
 /// Tuning trials by default.
-pub const DEFAULT_TUNE_TRIALS: usize = 3;
+pub const DEFAULT_TUNE_TRIALS: usize = 5;
 /// Most demonstrations per run (a bound on the work, not a property of the method).
 pub const MAX_DEMOS: usize = 10_000;
 /// The random stream of a trial's grid: the one `mfp gridworld` uses, so trial `i` meets the
