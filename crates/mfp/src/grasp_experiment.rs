@@ -55,6 +55,7 @@ use std::time::Instant;
 
 use apprentice::{
     ApprenticeError, Grasp, GraspMethod, GraspModel, GraspPlan, GraspTrainingView, judge_grasp,
+    patch_orientation,
 };
 use envs::grasp::{
     FingerJoints, GraspMdp, GraspObject, GraspOutcome, GraspParams, GraspView, PointColours,
@@ -162,13 +163,20 @@ fn learner_error(e: ApprenticeError) -> CliError {
 }
 
 /// One training view: which view, its sizes, its demonstrations.
-struct TrainView {
-    view: usize,
-    points: usize,
-    pairs: usize,
-    grasp_points: usize,
-    successful_pairs: usize,
-    demos: Vec<(usize, usize)>,
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainView {
+    /// The view's index on the ring.
+    pub view: usize,
+    /// Its surface points `P`.
+    pub points: usize,
+    /// Its (point, orientation) pairs `P·O`.
+    pub pairs: usize,
+    /// Points at which the expert grasps.
+    pub grasp_points: usize,
+    /// Pairs at which closing succeeds.
+    pub successful_pairs: usize,
+    /// The demonstrations `(point, orientation)` drawn on it.
+    pub demos: Vec<(usize, usize)>,
 }
 
 /// One method's outcome on one test view.
@@ -200,6 +208,10 @@ struct Counted {
     build_seconds: f64,
     /// Whether any (point, orientation) of the view succeeds (the expert ceiling).
     expert_can: bool,
+    /// Points at which the expert grasps.
+    expert_points: usize,
+    /// Of those, the points at which the principal-axis rule's orientation succeeds.
+    rule_points: usize,
     methods: Vec<MethodOutcome>,
 }
 
@@ -414,8 +426,10 @@ fn round3(x: f64) -> f64 {
 }
 
 /// Captures the training object, picks the training views and draws the demonstrations
-/// (module docs).
-fn training_set(
+/// (module docs: `opts.seed`, `opts.train_views`, `opts.demos` and the protocol's views of
+/// `params`); returns each training view's sizes and its training forms. Errors: an object on
+/// whose views the expert grasps nowhere, and the environment's.
+pub fn training_set(
     object: &GraspObject,
     params: &ValidGraspParams,
     success: envs::grasp::ValidSuccessParams,
@@ -515,6 +529,14 @@ fn test_view(
         mdp.num_orientations(),
         params.spread(),
     )?;
+    // How good the classifiers' closing rule can be on this view: at the points where the
+    // expert grasps, does the rule's orientation succeed?
+    let rule_points = (0..mdp.num_points())
+        .filter(|&p| ceiling.orientation[p].is_some())
+        .filter(|&p| {
+            patch_orientation(&mdp, &view, radius, p).is_some_and(|o| ceiling.succeeds(p, o))
+        })
+        .count();
     let mut methods = Vec::with_capacity(models.len());
     for model in models {
         let clock = Instant::now();
@@ -531,6 +553,8 @@ fn test_view(
     out.counted = Some(Counted {
         build_seconds,
         expert_can: ceiling.n_grasp_points() > 0,
+        expert_points: ceiling.n_grasp_points(),
+        rule_points,
         methods,
     });
     Ok(out)
@@ -796,6 +820,8 @@ fn view_json(run: &Run<'_>, t: &TestView) -> Value {
     if let Some(c) = &t.counted {
         v["build_seconds"] = json!(c.build_seconds);
         v["expert_can_grasp"] = json!(c.expert_can);
+        v["expert_grasp_points"] = json!(c.expert_points);
+        v["rule_success_points"] = json!(c.rule_points);
         let mut ms = Map::new();
         for (m, o) in run.methods.iter().zip(&c.methods) {
             ms.insert(
@@ -1026,6 +1052,22 @@ fn report(run: &Run<'_>, plan_stats: &[(f64, f64)], table2: Option<&TestView>) -
     rows.push(counted);
     md.push_str(&markdown_table(&header_refs, &rows));
 
+    let (expert_points, rule_points) = run
+        .tests
+        .iter()
+        .filter_map(|t| t.counted.as_ref())
+        .fold((0usize, 0usize), |(e, r), c| {
+            (e + c.expert_points, r + c.rule_points)
+        });
+    if expert_points > 0 {
+        let _ = writeln!(
+            md,
+            "\nThe principal-axis closing rule of `amn` and `logistic`: at the {expert_points} \
+             points of the counted views where some orientation succeeds, the rule's \
+             orientation succeeds at {rule_points} ({:.1} %).",
+            100.0 * rule_points as f64 / expert_points as f64
+        );
+    }
     let _ = writeln!(md, "\n## Does AL-MRF beat the baselines?\n");
     match run.methods.iter().position(|&m| m == GraspMethod::AlMrf) {
         None => {

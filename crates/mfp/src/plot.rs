@@ -673,6 +673,9 @@ pub struct BarChart {
     pub groups: Vec<Bars>,
 }
 
+/// A rectangle `(left, top, right, bottom)`, pixels.
+type Rect = (f64, f64, f64, f64);
+
 /// Where the bars go, in pixels.
 struct BarLayout {
     height: f64,
@@ -730,7 +733,7 @@ impl BarLayout {
 
     /// The rectangle `(left, top, right, bottom)` of group `g` of `ng` in category `c` of
     /// `nc` at value `v`: the groups share 80 % of the slot, the bar spans 0 to `v`.
-    fn bar(&self, c: usize, nc: usize, g: usize, ng: usize, v: f64) -> (f64, f64, f64, f64) {
+    fn bar(&self, c: usize, nc: usize, g: usize, ng: usize, v: f64) -> Rect {
         let (left, w) = self.slot(c, nc);
         let bw = 0.8 * w / ng as f64;
         let x = left + 0.1 * w + g as f64 * bw;
@@ -810,7 +813,8 @@ impl BarChart {
         Ok(())
     }
 
-    fn bars(&self, l: &BarLayout) -> Vec<(usize, usize, (f64, f64, f64, f64), f64)> {
+    /// Every present bar: `(group, category, rectangle, value)`.
+    fn bars(&self, l: &BarLayout) -> Vec<(usize, usize, Rect, f64)> {
         let (nc, ng) = (self.categories.len(), self.groups.len());
         let mut out = Vec::new();
         for (g, group) in self.groups.iter().enumerate() {

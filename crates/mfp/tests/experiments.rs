@@ -340,6 +340,115 @@ fn gridworld_refuses_bad_input() {
     assert_refused(&["gridworld", "--size", "1"], "a 1 × 1 grid");
 }
 
+/// The grasp methods, in the order of `mfp grasp`'s reports.
+const GRASP_METHODS: [&str; 5] = ["al-mrf", "maxent-irl", "amn", "logistic", "al-mrf-lambda0"];
+
+/// A tiny `mfp grasp`: one procedural mug to train on, another to test on, 2 views, 1 seed.
+fn tiny_grasp_args(out: Option<&str>) -> Vec<String> {
+    let mut args: Vec<String> = [
+        "grasp",
+        "--train",
+        "procedural:mug:5",
+        "--test",
+        "procedural:mug:1",
+        "--views",
+        "2",
+        "--seeds",
+        "1",
+        "--json",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    if let Some(out) = out {
+        args.extend(["--out".to_string(), out.to_string()]);
+    }
+    args
+}
+
+#[test]
+fn grasp_json_contract_files_and_thread_independence() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("grasp");
+    let args = tiny_grasp_args(Some(out.to_str().unwrap()));
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let v = last_json(&mfp_threads(&refs, 2));
+    assert_eq!(v["experiment"], "grasp");
+    assert_eq!(v["train"], "procedural_mug_5");
+    let methods = v["methods"].as_object().expect("a methods object");
+    let mut got: Vec<&str> = methods.keys().map(String::as_str).collect();
+    got.sort_unstable();
+    let mut want = GRASP_METHODS.to_vec();
+    want.sort_unstable();
+    assert_eq!(got, want);
+    // View 0 faces the handle, view 1 the other side: one counted view, so every rate is 0
+    // or 1 and the mean (of one object) equals it.
+    assert_eq!(v["counted_views"]["procedural_mug_1"].as_u64(), Some(1));
+    for (name, m) in methods {
+        let per = m["per_object"].as_object().unwrap();
+        assert_eq!(per.len(), 1, "{name}");
+        let r = per["procedural_mug_1"].as_f64().unwrap();
+        assert!(r == 0.0 || r == 1.0, "{name}: {r}");
+        assert_eq!(m["mean"].as_f64(), Some(r), "{name}");
+    }
+    // One thread gives the same numbers (no --out this time).
+    let plain = tiny_grasp_args(None);
+    let refs: Vec<&str> = plain.iter().map(String::as_str).collect();
+    assert_eq!(v, last_json(&mfp_threads(&refs, 1)), "thread-count independent");
+
+    let metrics: Value = serde_json::from_str(&read(&out.join("metrics.json"))).unwrap();
+    assert_eq!(metrics["methods"], v["methods"]);
+    assert_eq!(metrics["training"]["demonstrations"].as_u64(), Some(6));
+    let views = metrics["test_views"].as_array().unwrap();
+    assert_eq!(views.len(), 2);
+    // The per-view outcomes add up to the rates.
+    for name in GRASP_METHODS {
+        let successes = views
+            .iter()
+            .filter(|w| w["methods"][name]["success"] == true)
+            .count() as f64;
+        assert_eq!(
+            Some(successes),
+            v["methods"][name]["mean"].as_f64(),
+            "{name}"
+        );
+        assert!(metrics["method_details"][name]["learn_seconds"].as_f64().unwrap() >= 0.0);
+    }
+    assert!(
+        metrics["method_details"]["al-mrf"]["likelihood_methods"]["nodes_per_layer"].is_array()
+    );
+    let svg = read(&out.join("figure2.svg"));
+    // One bar per method and object with a rate.
+    assert_eq!(svg.matches("class=\"bar\"").count(), GRASP_METHODS.len());
+    assert_eq!(png_size(&out.join("figure2.png")), mfp::plot::PNG_SIZE);
+    for m in GRASP_METHODS {
+        assert!(out.join(format!("table2_{m}.png")).exists(), "table2 {m}");
+        assert!(out.join(format!("table2_{m}.svg")).exists(), "table2 {m}");
+    }
+    let config: toml::Table = toml::from_str(&read(&out.join("config.toml"))).unwrap();
+    assert_eq!(config["run"]["views"].as_integer(), Some(2));
+    let report = read(&out.join("report.md"));
+    for m in GRASP_METHODS {
+        assert!(report.contains(m), "report.md names {m}");
+    }
+    assert!(report.contains("target of 0.7"));
+}
+
+#[test]
+fn grasp_refuses_bad_input() {
+    assert_refused(&["grasp", "--test", "procedural:nosuchkind:1"], "an unknown kind");
+    assert_refused(&["grasp", "--test", "procedural:mug:x"], "a non-integer seed");
+    assert_refused(&["grasp", "--train", "/no/such/mesh.obj"], "a missing mesh");
+    assert_refused(&["grasp", "--methods", "al-mrf,nope"], "an unknown method");
+    assert_refused(&["grasp", "--methods", "amn,amn"], "a repeated method");
+    assert_refused(&["grasp", "--seeds", "0"], "zero seeds");
+    assert_refused(&["grasp", "--views", "0"], "zero views");
+    assert_refused(
+        &["grasp", "--train", "procedural:cup:1", "--views", "2"],
+        "a training object without a handle",
+    );
+}
+
 /// The methods of `mfp gridworld --irl`.
 const IRL_METHODS: [&str; 3] = ["al-mrf", "maxent-irl", "al-mrf-lambda0"];
 
