@@ -710,3 +710,69 @@ fn invalid_inputs_are_typed_errors() {
     let back: AlMrf = serde_json::from_str(&json).unwrap();
     assert_eq!(back, model);
 }
+
+#[test]
+fn several_mdps_share_one_weight_vector() {
+    // Two different MDPs (the grasp's training views): the learned w is the optimum of the
+    // summed objective, which is neither MDP's own optimum.
+    let mut rng = ChaCha8Rng::seed_from_u64(20);
+    let a = random_layered(&mut rng, &[4, 4, 3], 3, 2, 0.9, 0.6);
+    let b = random_layered(&mut rng, &[5, 3, 4], 3, 2, 0.8, 0.6);
+    let ea = ExpertLabels::full(&random_policy(&mut rng, &a, 0));
+    let eb = ExpertLabels::full(&random_policy(&mut rng, &b, 0));
+    let params = AlMrfParams::al_mrf()
+        .fit(
+            FitParams::new()
+                .gradient_tolerance(1e-9)
+                .max_iterations(500),
+        )
+        .check()
+        .unwrap();
+    let both = AlMrf::learn(&[(&a, &ea), (&b, &eb)], &params).unwrap();
+    let only_a = AlMrf::learn(&[(&a, &ea)], &params).unwrap();
+    let only_b = AlMrf::learn(&[(&b, &eb)], &params).unwrap();
+    let lik = LikelihoodParams::new().check().unwrap();
+    let mut steps = Vec::new();
+    for (mdp, e) in [(&a, &ea), (&b, &eb)] {
+        let pi: Vec<Vec<u32>> = e
+            .labels
+            .iter()
+            .map(|l| l.iter().map(|x| x.unwrap()).collect())
+            .collect();
+        for t in 0..3 {
+            let s = both
+                .step_mrf(mdp, t, Some(&pi[t + 1..]), &all_nodes(mdp, t))
+                .unwrap();
+            steps.push((s, pi[t].clone()));
+        }
+    }
+    let problems: Vec<FitProblem<'_>> = steps
+        .iter()
+        .map(|(mrf, labels)| FitProblem {
+            mrf,
+            labels,
+            weight: 1.0,
+        })
+        .collect();
+    // The l2 term is counted once for the shared w.
+    let (j, g) = objective(&problems, both.weights(), &[1e-2; 4], &lik).unwrap();
+    assert!(g.iter().map(|x| x * x).sum::<f64>().sqrt() < 1e-6, "{g:?}");
+    assert!((j - both.report().objective).abs() < 1e-9);
+    let dist = |x: &AlMrf, y: &AlMrf| {
+        x.weights()
+            .iter()
+            .zip(y.weights())
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max)
+    };
+    assert!(dist(&both, &only_a) > 1e-3 && dist(&both, &only_b) > 1e-3);
+    // The general parametrisation needs one shape.
+    let general = AlMrfParams::al_mrf()
+        .parametrisation(Parametrisation::General)
+        .check()
+        .unwrap();
+    assert!(matches!(
+        AlMrf::learn(&[(&a, &ea), (&b, &eb)], &general),
+        Err(ApprenticeError::InvalidParameter { .. })
+    ));
+}
