@@ -289,6 +289,22 @@ struct TrialOutcome {
     raw: Vec<Vec<f64>>,
     /// Seconds spent per configuration.
     seconds: Vec<f64>,
+    /// Per `n`: AL-MRF's labelled (layer, state) pairs, and the state-graph edges of a layer
+    /// with both ends labelled (the data of λ).
+    labelled: Vec<(usize, usize)>,
+}
+
+/// The labelled states of `labels` and the graph edges inside a layer with both ends labelled.
+fn label_counts(mdp: &LayeredMdp, labels: &ExpertLabels) -> (usize, usize) {
+    let mut edges = 0;
+    for (layer, lab) in mdp.layers().iter().zip(&labels.labels) {
+        edges += layer
+            .graph()
+            .edges()
+            .filter(|&(i, j, _)| lab[i as usize].is_some() && lab[j as usize].is_some())
+            .count();
+    }
+    (labels.num_labelled(), edges)
 }
 
 fn learn_policy(
@@ -325,6 +341,13 @@ fn run_trial(
     let max_n = demos.iter().copied().max().unwrap_or(0);
     let all = demonstrations(&p, seed, max_n);
     let prefixes = label_prefixes(&p.grid, &all);
+    let labelled = demos
+        .iter()
+        .map(|&n| {
+            let labels = ExpertLabels::from_trajectories(&p.mdp, &prefixes[..n])?;
+            Ok(label_counts(&p.mdp, &labels))
+        })
+        .collect::<Result<Vec<_>, CliError>>()?;
     let mut raw = Vec::with_capacity(configs.len());
     let mut seconds = Vec::with_capacity(configs.len());
     for &(method, l2) in configs {
@@ -343,6 +366,7 @@ fn run_trial(
         v_unif: p.v_unif,
         raw,
         seconds,
+        labelled,
     })
 }
 
@@ -409,6 +433,8 @@ struct FamilyResult {
     tuning: Vec<Vec<f64>>,
     v_star: Vec<f64>,
     v_unif: Vec<f64>,
+    /// Per `n`: the mean labelled states and labelled adjacent pairs over the trials.
+    labelled: Vec<(f64, f64)>,
 }
 
 fn check_options(opts: &GridworldOptions, trials: usize) -> Result<(), CliError> {
@@ -550,6 +576,15 @@ pub fn gridworld_irl(opts: &GridworldOptions) -> Result<GridworldResult, CliErro
             params: *params,
             curves,
             tuning,
+            labelled: (0..demos.len())
+                .map(|k| {
+                    let n = outcomes.len() as f64;
+                    let (a, b) = outcomes.iter().fold((0, 0), |(a, b), o| {
+                        (a + o.labelled[k].0, b + o.labelled[k].1)
+                    });
+                    (a as f64 / n, b as f64 / n)
+                })
+                .collect(),
             v_star: outcomes.iter().map(|o| o.v_star).collect(),
             v_unif: outcomes.iter().map(|o| o.v_unif).collect(),
         });
@@ -671,7 +706,12 @@ fn write_outputs(
         }
         detail.insert(
             format!("{fname}/reference"),
-            json!({"optimal_value": f.v_star, "uniform_value": f.v_unif}),
+            json!({
+                "optimal_value": f.v_star,
+                "uniform_value": f.v_unif,
+                "mean_labelled_states": f.labelled.iter().map(|l| l.0).collect::<Vec<_>>(),
+                "mean_labelled_adjacent_pairs": f.labelled.iter().map(|l| l.1).collect::<Vec<_>>(),
+            }),
         );
     }
     metrics["details"] = Value::Object(detail);
@@ -859,9 +899,17 @@ fn report(
         let vu = MeanStderr::of(&f.v_unif);
         let _ = writeln!(
             md,
-            "\nReference values: V* = {}, V^unif = {}.\n",
+            "\nReference values: V* = {}, V^unif = {}. AL-MRF's labels (mean over trials): {}.\n",
             experiment::fmt_ms(&vs, 3),
-            experiment::fmt_ms(&vu, 3)
+            experiment::fmt_ms(&vu, 3),
+            demos
+                .iter()
+                .zip(&f.labelled)
+                .map(|(n, (a, b))| format!(
+                    "n = {n}: {a:.1} labelled states, {b:.1} labelled pairs adjacent in their layer"
+                ))
+                .collect::<Vec<_>>()
+                .join("; ")
         );
         if !f.tuning.is_empty() {
             let mut th = vec!["method".to_string()];
