@@ -20,9 +20,10 @@
 //! separately at the same point; the last evaluation is cached so each point costs one pass.
 
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
-use argmin::core::{CostFunction, Executor, Gradient, State};
+use argmin::core::{CostFunction, Executor, Gradient, State, TerminationReason};
 use argmin::solver::linesearch::MoreThuenteLineSearch;
 use argmin::solver::quasinewton::LBFGS;
 use rayon::prelude::*;
@@ -31,15 +32,26 @@ use crate::error::{ApprenticeError, Result};
 use crate::likelihood::{Acc, ComponentReport, Plan, ValidLikelihoodParams};
 use crate::step::StepMrf;
 
+/// Restarts of L-BFGS with an empty memory after failed line searches (see [`fit`]).
+const MAX_RESTARTS: usize = 5;
+
 /// Parameters of [`fit`], unchecked; [`FitParams::check`] validates them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FitParams {
     /// Most L-BFGS iterations (≥ 1; default 200).
     pub max_iterations: u64,
-    /// Converged when `‖∇J(w)‖₂` falls below this (> 0, finite; default `1e-6`).
+    /// Converged when `‖∇J(w)‖₂ ≤ gradient_tolerance · max(1, |J(w)|)` (> 0, finite; default
+    /// `1e-6`). Relative to the objective's scale, so that rescaling all problem weights
+    /// (summing or averaging over thousands of nodes) does not change when the fit stops: an
+    /// absolute `1e-6` on an objective of `10⁴` asks for more than the line search can
+    /// resolve in double precision.
     pub gradient_tolerance: f64,
     /// L-BFGS memory: correction pairs kept (≥ 1; default 10).
     pub memory: usize,
+    /// Stagnation test: the fit also stops when an iteration lowers `J` by less than
+    /// `cost_tolerance · max(|J|, 1)` (≥ 0, finite; default 0, off: near the optimum L-BFGS
+    /// still makes progress through the gradient where `J` changes by less than its rounding).
+    pub cost_tolerance: f64,
 }
 
 impl Default for FitParams {
@@ -48,6 +60,7 @@ impl Default for FitParams {
             max_iterations: 200,
             gradient_tolerance: 1e-6,
             memory: 10,
+            cost_tolerance: 0.0,
         }
     }
 }
@@ -76,8 +89,21 @@ impl FitParams {
         self
     }
 
+    /// Sets the relative stagnation tolerance on `J`.
+    pub fn cost_tolerance(mut self, tol: f64) -> Self {
+        self.cost_tolerance = tol;
+        self
+    }
+
     /// Validates the parameters.
     pub fn check(self) -> Result<ValidFitParams> {
+        if !(self.cost_tolerance.is_finite() && self.cost_tolerance >= 0.0) {
+            return Err(ApprenticeError::param(
+                "cost_tolerance",
+                self.cost_tolerance,
+                "must be non-negative and finite",
+            ));
+        }
         if self.max_iterations == 0 {
             return Err(ApprenticeError::param(
                 "max_iterations",
@@ -128,13 +154,18 @@ pub struct FitProblem<'a> {
 /// What [`fit`] found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FitResult {
-    /// The parameters at the lowest objective seen.
+    /// The last iterate (where the gradient test was made; the line search's sufficient
+    /// decrease makes it the lowest objective seen, up to rounding).
     pub w: Vec<f64>,
     /// `J(w)`.
     pub objective: f64,
     /// L-BFGS iterations run.
     pub iterations: u64,
-    /// `‖∇J(w)‖₂` is below [`FitParams::gradient_tolerance`].
+    /// Evaluations of `J` and `∇J` (the line search's included).
+    pub evaluations: u64,
+    /// `‖∇J(w)‖₂`.
+    pub gradient_norm: f64,
+    /// `‖∇J(w)‖₂ ≤` [`FitParams::gradient_tolerance`] `· max(1, |J(w)|)`.
     pub converged: bool,
     /// Why the optimiser stopped (argmin's termination reason).
     pub termination: String,
@@ -163,10 +194,17 @@ pub fn objective(
 
 /// Minimises `J` (module docs) with L-BFGS and the Moré–Thuente line search, from `w0`.
 ///
+/// Stops when `‖∇J‖₂ ≤` [`FitParams::gradient_tolerance`] `· max(1, |J|)` (then
+/// [`FitResult::converged`]),
+/// after [`FitParams::max_iterations`], or on stagnation ([`FitParams::cost_tolerance`]).
+/// When the line search fails first (near the optimum, rounding can make a stored curvature
+/// pair give an ascent direction), L-BFGS restarts from the last iterate with an empty memory
+/// (steepest descent first), at most 5 times and only while each run still lowers `J` or
+/// `‖∇J‖₂`.
+/// Iterations count over all restarts.
+///
 /// Errors: as [`objective`] (with `w0` for `w`), and [`ApprenticeError::Optimizer`] when
-/// argmin itself fails. A line search that can make no further progress ends the fit (its
-/// reason is in [`FitResult::termination`]; [`FitResult::converged`] tells whether the
-/// gradient tolerance was met).
+/// argmin itself fails.
 pub fn fit(
     problems: &[FitProblem<'_>],
     w0: &[f64],
@@ -182,45 +220,147 @@ pub fn fit(
     for p in &plans {
         report.merge(&p.report());
     }
-    let cost = Objective {
+    let evaluations = AtomicU64::new(0);
+    // A fresh objective per run (argmin drops the problem when a line search fails), its
+    // cache primed with the starting point so that argmin's first request costs nothing.
+    let new_cost = |w: &[f64], j: f64, g: &[f64]| Objective {
         problems,
         plans: &plans,
         l2,
         lik,
-        cache: Mutex::new(None),
+        cache: Mutex::new(Some((w.to_vec(), j, g.to_vec()))),
+        evaluations: &evaluations,
     };
     let optimizer = |e: argmin::core::Error| ApprenticeError::Optimizer(e.to_string());
-    let solver = LBFGS::new(MoreThuenteLineSearch::new(), params.memory)
-        .with_tolerance_grad(params.gradient_tolerance)
-        .map_err(optimizer)?;
-    let res = Executor::new(cost, solver)
-        .configure(|s| s.param(w0.to_vec()).max_iters(params.max_iterations))
-        .ctrlc(false)
-        .run()
-        .map_err(optimizer)?;
-    let state = res.state();
-    let w = state
-        .get_best_param()
-        .or_else(|| state.get_param())
-        .cloned()
-        .unwrap_or_else(|| w0.to_vec());
-    let termination = state
-        .get_termination_reason()
-        .map(|r| r.text().to_string())
-        .unwrap_or_else(|| "not terminated".to_string());
-    let iterations = state.get_iter();
-    validate_params(&w, "fitted w")?;
-    let (objective, grad, _) = evaluate(problems, &plans, &w, l2, lik);
-    let norm = grad.iter().map(|g| g * g).sum::<f64>().sqrt();
-    Ok(FitResult {
+    let mut w = w0.to_vec();
+    let (mut j, mut grad, _) = evaluate(problems, &plans, &w, l2, lik);
+    evaluations.fetch_add(1, Ordering::Relaxed);
+    let mut iterations = 0u64;
+    let mut restarts = 0usize;
+    let norm_of = |g: &[f64]| g.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let done = |w, j, iterations, norm, termination: &str| {
+        Ok(finish(
+            w,
+            j,
+            iterations,
+            &evaluations,
+            norm,
+            termination,
+            report,
+            start,
+            params,
+        ))
+    };
+    loop {
+        // The tests at the current J: ‖∇J‖ ≤ tol · max(1, |J|) and the stagnation threshold.
+        let scale = j.abs().max(1.0);
+        let tol_grad = params.gradient_tolerance * scale;
+        let tol_cost = params.cost_tolerance * scale;
+        let norm = norm_of(&grad);
+        if norm <= tol_grad {
+            return done(w, j, iterations, norm, "gradient below tolerance");
+        }
+        if iterations >= params.max_iterations {
+            return done(
+                w,
+                j,
+                iterations,
+                norm,
+                "maximum number of iterations reached",
+            );
+        }
+        let solver = LBFGS::new(MoreThuenteLineSearch::new(), params.memory)
+            .with_tolerance_grad(tol_grad)
+            .and_then(|s| s.with_tolerance_cost(tol_cost))
+            .map_err(optimizer)?;
+        let remaining = params.max_iterations - iterations;
+        let (start_w, start_j) = (std::mem::take(&mut w), j);
+        let start_g = std::mem::take(&mut grad);
+        let start_norm = norm;
+        let res = Executor::new(new_cost(&start_w, start_j, &start_g), solver)
+            .configure(|s| s.param(start_w.clone()).max_iters(remaining))
+            .ctrlc(false)
+            .run()
+            .map_err(optimizer)?;
+        let state = res.state();
+        let run_iterations = state.get_iter();
+        iterations += run_iterations;
+        let reason = state.get_termination_reason().cloned();
+        match (state.get_param(), state.get_gradient()) {
+            (Some(p), Some(g)) if run_iterations > 0 => {
+                w = p.clone();
+                grad = g.clone();
+                j = state.get_cost();
+            }
+            _ => {
+                // A failed line search leaves no current iterate in argmin's state: take the
+                // best one (the last accepted step) and evaluate there.
+                match state.get_best_param() {
+                    Some(p) if run_iterations > 0 && state.get_best_cost() <= start_j => {
+                        w = p.clone();
+                        validate_params(&w, "fitted w")?;
+                        (j, grad, _) = evaluate(problems, &plans, &w, l2, lik);
+                        evaluations.fetch_add(1, Ordering::Relaxed);
+                    }
+                    _ => {
+                        w = start_w;
+                        grad = start_g;
+                    }
+                }
+            }
+        }
+        validate_params(&w, "fitted w")?;
+        let norm = norm_of(&grad);
+        if norm <= params.gradient_tolerance * j.abs().max(1.0) {
+            return done(w, j, iterations, norm, "gradient below tolerance");
+        }
+        let progress = start_j > j || norm < start_norm;
+        let (restart, text) = match &reason {
+            // The gradient test passed at the run's (larger) J: go on at the new scale.
+            Some(TerminationReason::SolverConverged) if norm <= tol_grad => {
+                (true, "restarts exhausted".to_string())
+            }
+            Some(TerminationReason::SolverConverged) => (
+                false,
+                "no further progress (cost change below tolerance)".to_string(),
+            ),
+            // A failed line search (near the optimum, rounding can make a stored curvature
+            // pair give an ascent direction): restart from the last iterate with an empty
+            // memory, whose first direction is steepest descent.
+            Some(TerminationReason::SolverExit(text)) => (true, text.clone()),
+            Some(r) => (false, r.text().to_string()),
+            None => (false, "not terminated".to_string()),
+        };
+        if !restart || !progress || restarts == MAX_RESTARTS {
+            return done(w, j, iterations, norm, &text);
+        }
+        restarts += 1;
+    }
+}
+
+/// The result of a fit ended at `w`.
+fn finish(
+    w: Vec<f64>,
+    objective: f64,
+    iterations: u64,
+    evaluations: &AtomicU64,
+    grad_norm: f64,
+    termination: &str,
+    report: ComponentReport,
+    start: Instant,
+    params: &FitParams,
+) -> FitResult {
+    FitResult {
         w,
         objective,
         iterations,
-        converged: norm < params.gradient_tolerance,
-        termination,
+        evaluations: evaluations.load(Ordering::Relaxed),
+        gradient_norm: grad_norm,
+        converged: grad_norm <= params.gradient_tolerance * objective.abs().max(1.0),
+        termination: termination.to_string(),
         report,
         seconds: start.elapsed().as_secs_f64(),
-    })
+    }
 }
 
 /// Shapes, finiteness and signs of the inputs.
@@ -349,6 +489,8 @@ struct Objective<'a, 'b> {
     l2: &'a [f64],
     lik: &'a ValidLikelihoodParams,
     cache: Mutex<Option<Evaluation>>,
+    /// Evaluations made (cache misses).
+    evaluations: &'a AtomicU64,
 }
 
 impl Objective<'_, '_> {
@@ -368,6 +510,7 @@ impl Objective<'_, '_> {
             ));
         }
         let (j, g, _) = evaluate(self.problems, self.plans, w, self.l2, self.lik);
+        self.evaluations.fetch_add(1, Ordering::Relaxed);
         *cache = Some((w.to_vec(), j, g.clone()));
         Ok((j, g))
     }

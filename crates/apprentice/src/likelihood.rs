@@ -475,9 +475,8 @@ impl Plan {
             if !local_kind && let Some(u) = local.take() {
                 units.push(u);
             }
-            if !(matches!(method, LogZMethod::Exact) && !local_kind)
-                && let Some((u, _)) = exact.take()
-            {
+            let exact_kind = !local_kind && matches!(method, LogZMethod::Exact);
+            if !exact_kind && let Some((u, _)) = exact.take() {
                 units.push(u);
             }
             if local_kind {
@@ -496,7 +495,7 @@ impl Plan {
                         local = None;
                     }
                 }
-            } else if matches!(method, LogZMethod::Exact) {
+            } else if exact_kind {
                 let size = joint_labellings(mrf, nodes);
                 if let Some((u, work)) = &mut exact
                     && *work + size <= EXACT_CHUNK

@@ -7,3 +7,4 @@ mod likelihood;
 mod plan;
 mod proposition1;
 mod layered;
+mod fit;
