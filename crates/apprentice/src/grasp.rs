@@ -51,6 +51,18 @@
 //! it (smallest `|c·a|`, ties to the smaller index). The closing direction is the palm's `+y`
 //! ([`closing_direction`]): the hand model's finger 3 stands at `−y` and closes towards fingers
 //! 1/2 at `+y` (spread 0), the same direction the success test reads.
+//!
+//! # The methods
+//!
+//! [`GraspMethod`] names the experiment's methods and [`GraspModel`] learns and plans them:
+//! AL-MRF ([`AlMrfParams::al_mrf`]) and its λ = 0 ablation ([`AlMrfParams::no_lambda`]) learn
+//! from every [`GraspTrainingView`]'s full labels on the three layers and plan with Algorithm 2
+//! ([`AlMrf::plan`]); MaxEnt IRL learns from the demonstrations' trajectories and plans with
+//! the optimal policy of the learned reward; AMN ([`AlMrfParams::amn`]) and logistic regression
+//! ([`AlMrfParams::logistic`]) learn the classifiers' layer, pick a point (AMN: the largest unary
+//! margin among the points its MAP labelling labels grasp, none: no grasp; logistic
+//! regression: the largest `θ·φ₁`) and close there with the principal-axis rule.
+//! [`judge_grasp`] is the success test of the executed grasp on the true mesh.
 
 use envs::grasp::{
     BarrettHand, ExpertLabels as GraspExpert, GraspMdp, GraspOutcome, GraspView, R1_DIM, R2_DIM,

@@ -150,15 +150,12 @@ pub struct GraspResult {
     pub summary: Value,
 }
 
-/// A learner's errors as the command's: an environment error as such, the others by their
-/// message.
+/// A learner's errors as the command's: an environment error as such (the object, the
+/// views), the others as apprenticeship-learning errors.
 fn learner_error(e: ApprenticeError) -> CliError {
     match e {
         ApprenticeError::Env(e) => CliError::Env(e),
-        e => CliError::Invalid {
-            name: "grasp",
-            reason: e.to_string(),
-        },
+        e => CliError::Apprentice(e),
     }
 }
 
