@@ -28,6 +28,12 @@ use rl_core::FiniteMdp;
 
 use crate::error::{ApprenticeError, Result};
 
+/// A non-stationary deterministic policy: `policy[t][s]` is the action at state `s` of layer `t`.
+pub type Policy = Vec<Vec<u32>>;
+
+/// One number per state–action row of each layer (`values[t][row]`): rewards, Q-values.
+pub type RowValues = Vec<Vec<f64>>;
+
 /// One decision step of a [`LayeredMdp`] (module docs).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Layer {
@@ -440,7 +446,7 @@ impl LayeredMdp {
 
     /// Hard backward induction under the row rewards: the optimal deterministic policy (ties to
     /// the smaller label) and its state–action values.
-    pub fn optimal_policy(&self, rewards: &[Vec<f64>]) -> Result<(Vec<Vec<u32>>, Vec<Vec<f64>>)> {
+    pub fn optimal_policy(&self, rewards: &[Vec<f64>]) -> Result<(Policy, RowValues)> {
         self.check_rewards(rewards)?;
         let h = self.horizon();
         let mut q: Vec<Vec<f64>> = vec![Vec::new(); h];

@@ -26,7 +26,7 @@ pub mod plan;
 pub mod step;
 
 pub use error::{ApprenticeError, Result};
-pub use layered::{ExpertLabels, Layer, LayeredMdp, Trajectory};
+pub use layered::{ExpertLabels, Layer, LayeredMdp, Policy, RowValues, Trajectory};
 pub use step::{StepMrf, StepMrfBuilder, StepNeighbor};
 
 // likelihood re-exports

@@ -55,6 +55,9 @@ pub struct StepMrf {
     adj: Vec<StepNeighbor>,
 }
 
+/// An edge waiting in the builder: its nodes and its `(parameter, table)` terms.
+type PendingEdge = (u32, u32, Vec<(u32, Vec<f64>)>);
+
 /// Builder of a [`StepMrf`]: nodes first, then their unary terms and the edges, in any order.
 #[derive(Debug, Clone)]
 pub struct StepMrfBuilder {
@@ -64,7 +67,7 @@ pub struct StepMrfBuilder {
     features: Vec<f64>,
     theta_offset: Vec<u32>,
     uterms: Vec<(u32, u32, Vec<f64>)>,
-    edges: Vec<(u32, u32, Vec<(u32, Vec<f64>)>)>,
+    edges: Vec<PendingEdge>,
 }
 
 impl StepMrfBuilder {
