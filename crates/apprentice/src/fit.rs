@@ -431,7 +431,7 @@ fn validate_params(w: &[f64], what: &'static str) -> Result<()> {
 fn plans(problems: &[FitProblem<'_>], lik: &ValidLikelihoodParams) -> Vec<Plan> {
     problems
         .par_iter()
-        .map(|p| Plan::new(p.mrf, lik.get(), true))
+        .map(|p| Plan::new(p.mrf, lik.get(), Some(p.labels)))
         .collect()
 }
 

@@ -325,7 +325,7 @@ pub fn log_likelihood(
 ) -> Result<Likelihood> {
     mrf.check_params(w)?;
     mrf.check_labels(x)?;
-    let plan = Plan::new(mrf, p.get(), true);
+    let plan = Plan::new(mrf, p.get(), Some(x));
     Ok(plan.evaluate(mrf, w, Some(x), p.get()))
 }
 
@@ -340,7 +340,7 @@ pub fn expected_statistics(
     p: &ValidLikelihoodParams,
 ) -> Result<(f64, Vec<f64>, ComponentReport)> {
     mrf.check_params(w)?;
-    let plan = Plan::new(mrf, p.get(), false);
+    let plan = Plan::new(mrf, p.get(), None);
     let lik = plan.evaluate(mrf, w, None, p.get());
     let grad = lik.grad.iter().map(|g| -g).collect();
     Ok((-lik.value, grad, lik.report))
@@ -373,9 +373,15 @@ pub fn component_log_partitions(
         let method = method_of(mrf, &c, p, false);
         let mut acc = Acc::new(mrf.num_params());
         match method {
-            LogZMethod::Exact if c.len() == 1 => {
-                local_terms(mrf, w, &c, None, &mut acc, &mut scratch)
-            }
+            LogZMethod::Exact if c.len() == 1 => local_terms(
+                mrf,
+                w,
+                &c,
+                None,
+                &NeighbourTerms::default(),
+                &mut acc,
+                &mut scratch,
+            ),
             LogZMethod::Exact => exact_component(mrf, w, &c, None, &mut acc, &mut scratch),
             _ => mean_field_component(mrf, w, &c, None, p, &mut acc, &mut scratch),
         }
@@ -433,6 +439,78 @@ pub(crate) struct Plan {
     comp_start: Vec<usize>,
     units: Vec<Unit>,
     report: ComponentReport,
+    /// Pseudo-likelihood neighbour terms at the plan's labelling (see [`NeighbourTerms`]).
+    pl: NeighbourTerms,
+}
+
+/// With the labelling fixed, a pseudo-likelihood node's conditional scores are
+/// `c_i(a) = u_i(a) + Σ_p w_p V_{i,p}(a)` with `V_{i,p}(a) = Σ_{e=(i,j)} T_{e,p}(a, x_j)`
+/// summed over the node's edges and their terms of parameter `p`: constant during a fit, so
+/// gathered once per plan, node by node, and then read sequentially at every evaluation
+/// (instead of every evaluation gathering table entries scattered over all edges twice).
+#[derive(Debug, Clone, Default)]
+struct NeighbourTerms {
+    /// Per node, a range of `terms` (empty for nodes that are not pseudo-likelihood nodes).
+    offsets: Vec<usize>,
+    /// `(p, start)`: `V_{i,p}` is `values[start..start + L_i]`.
+    terms: Vec<(u32, usize)>,
+    values: Vec<f64>,
+}
+
+impl NeighbourTerms {
+    /// The terms of node `i` (none when nothing was gathered).
+    fn terms(&self, i: usize) -> &[(u32, usize)] {
+        match self.offsets.get(i..i + 2) {
+            Some(r) => &self.terms[r[0]..r[1]],
+            None => &[],
+        }
+    }
+
+    /// Gathers `V_{i,p}` for the pseudo-likelihood nodes `pl[i]` at labelling `x`.
+    fn gather(mrf: &StepMrf, x: &[u32], pl: &[bool]) -> NeighbourTerms {
+        let n = mrf.num_nodes();
+        let mut out = NeighbourTerms {
+            offsets: Vec::with_capacity(n + 1),
+            terms: Vec::new(),
+            values: Vec::new(),
+        };
+        out.offsets.push(0);
+        for i in 0..n {
+            if pl[i] {
+                let l = mrf.num_labels(i);
+                let first_term = out.terms.len();
+                for nb in mrf.neighbors(i) {
+                    let o = nb.other as usize;
+                    let xo = x[o] as usize;
+                    let lo = mrf.num_labels(o);
+                    for (p, table) in mrf.edge_terms(nb.edge as usize) {
+                        let start = match out.terms[first_term..].iter().find(|t| t.0 as usize == p)
+                        {
+                            Some(t) => t.1,
+                            None => {
+                                let start = out.values.len();
+                                out.values.resize(start + l, 0.0);
+                                out.terms.push((p as u32, start));
+                                start
+                            }
+                        };
+                        let v = &mut out.values[start..start + l];
+                        if nb.first {
+                            for (a, va) in v.iter_mut().enumerate() {
+                                *va += table[a * lo + xo];
+                            }
+                        } else {
+                            for (va, t) in v.iter_mut().zip(&table[xo * l..(xo + 1) * l]) {
+                                *va += t;
+                            }
+                        }
+                    }
+                }
+            }
+            out.offsets.push(out.terms.len());
+        }
+        out
+    }
 }
 
 /// A unit's contribution: `value` and `grad` accumulate "observed − expected" (the observed
@@ -455,7 +533,8 @@ impl Acc {
 impl Plan {
     /// The plan of `mrf` (`labelled`: a labelling will be given, so pseudo-likelihood may
     /// apply).
-    pub(crate) fn new(mrf: &StepMrf, p: &LikelihoodParams, labelled: bool) -> Plan {
+    pub(crate) fn new(mrf: &StepMrf, p: &LikelihoodParams, labels: Option<&[u32]>) -> Plan {
+        let labelled = labels.is_some();
         let comps = mrf.components();
         let mut order = Vec::with_capacity(mrf.num_nodes());
         let mut comp_start = Vec::with_capacity(comps.len() + 1);
@@ -530,11 +609,28 @@ impl Plan {
         if let Some((u, _)) = exact {
             units.push(u);
         }
+        let pl = match labels {
+            Some(x) if report.pseudo_likelihood > 0 => {
+                let mut is_pl = vec![false; mrf.num_nodes()];
+                for (c, nodes) in comps.iter().enumerate() {
+                    if nodes.len() > 1
+                        && method_of(mrf, nodes, p, true) == LogZMethod::PseudoLikelihood
+                    {
+                        for &i in &order[comp_start[c]..comp_start[c + 1]] {
+                            is_pl[i as usize] = true;
+                        }
+                    }
+                }
+                NeighbourTerms::gather(mrf, x, &is_pl)
+            }
+            _ => NeighbourTerms::default(),
+        };
         Plan {
             order,
             comp_start,
             units,
             report,
+            pl,
         }
     }
 
@@ -566,6 +662,7 @@ impl Plan {
                 w,
                 &self.order[unit.start..unit.end],
                 x,
+                &self.pl,
                 &mut acc,
                 &mut scratch,
             ),
@@ -669,7 +766,7 @@ impl LocalModel {
         self.u.clear();
         self.u.resize(self.lo[nc], 0.0);
         for (k, &i) in nodes.iter().enumerate() {
-            mrf.unary_scores(w, i as usize, &mut self.u[self.lo[k]..self.lo[k + 1]]);
+            unary_scores(mrf, w, i as usize, &mut self.u[self.lo[k]..self.lo[k + 1]]);
         }
         self.edges.clear();
         self.p.clear();
@@ -753,13 +850,15 @@ impl LocalModel {
 }
 
 /// Per-node terms of `nodes`: with a labelling, `Σ_i log P(x_i | x_N(i))` and its gradient
-/// (pseudo-likelihood; the exact softmax log-likelihood for a singleton); without one, only
-/// singletons occur and `−Σ_i log Σ_a exp u_i(a)`, `−Σ_i E[s_i]`.
+/// (pseudo-likelihood, the neighbour terms `pl` gathered at that labelling; the exact
+/// softmax log-likelihood for a singleton); without one, only singletons occur and
+/// `−Σ_i log Σ_a exp u_i(a)`, `−Σ_i E[s_i]`.
 fn local_terms(
     mrf: &StepMrf,
     w: &[f64],
     nodes: &[u32],
     x: Option<&[u32]>,
+    pl: &NeighbourTerms,
     acc: &mut Acc,
     s: &mut Scratch,
 ) {
@@ -769,27 +868,12 @@ fn local_terms(
         s.c.resize(l, 0.0);
         s.r.resize(l, 0.0);
         let c = &mut s.c[..l];
-        mrf.unary_scores(w, i, c);
-        // c_i(a) = u_i(a) + Σ_e p_e(a, x_j): the conditional's scores.
-        if let Some(x) = x {
-            for nb in mrf.neighbors(i) {
-                let o = nb.other as usize;
-                let xo = x[o] as usize;
-                let lo = mrf.num_labels(o);
-                for (p, table) in mrf.edge_terms(nb.edge as usize) {
-                    let wp = w[p];
-                    if nb.first {
-                        let row = &table[xo..];
-                        for (a, ca) in c.iter_mut().enumerate() {
-                            *ca += wp * row[a * lo];
-                        }
-                    } else {
-                        let row = &table[xo * l..(xo + 1) * l];
-                        for (ca, t) in c.iter_mut().zip(row) {
-                            *ca += wp * t;
-                        }
-                    }
-                }
+        unary_scores(mrf, w, i, c);
+        // c_i(a) = u_i(a) + Σ_e p_e(a, x_j) = u_i(a) + Σ_p w_p V_{i,p}(a).
+        for &(p, start) in pl.terms(i) {
+            let wp = w[p as usize];
+            for (ca, v) in c.iter_mut().zip(&pl.values[start..start + l]) {
+                *ca += wp * v;
             }
         }
         let lse = log_sum_exp(c);
@@ -805,26 +889,13 @@ fn local_terms(
             r[xi] += 1.0;
         }
         mrf.add_node_statistics(i, r, 1.0, &mut acc.grad);
-        if let Some(x) = x {
-            for nb in mrf.neighbors(i) {
-                let o = nb.other as usize;
-                let xo = x[o] as usize;
-                let lo = mrf.num_labels(o);
-                for (p, table) in mrf.edge_terms(nb.edge as usize) {
-                    let v: f64 = if nb.first {
-                        r.iter()
-                            .enumerate()
-                            .map(|(a, ra)| ra * table[a * lo + xo])
-                            .sum()
-                    } else {
-                        r.iter()
-                            .zip(&table[xo * l..(xo + 1) * l])
-                            .map(|(ra, t)| ra * t)
-                            .sum()
-                    };
-                    acc.grad[p] += v;
-                }
-            }
+        for &(p, start) in pl.terms(i) {
+            let v: f64 = r
+                .iter()
+                .zip(&pl.values[start..start + l])
+                .map(|(ra, v)| ra * v)
+                .sum();
+            acc.grad[p as usize] += v;
         }
     }
 }
@@ -1037,6 +1108,43 @@ fn mean_field_component(
         &mut s.pair,
         acc,
     );
+}
+
+/// [`StepMrf::unary_scores`] with the Q-feature dot products on four accumulators: one
+/// chain of dependent additions per label would bound the whole evaluation by the adder's
+/// latency (this is the bulk of a pseudo-likelihood evaluation, `Σ_i L_i · d` products).
+fn unary_scores(mrf: &StepMrf, w: &[f64], i: usize, out: &mut [f64]) {
+    let d = mrf.dim();
+    let off = mrf.theta_offset(i);
+    let th = &w[off..off + d];
+    for (a, o) in out.iter_mut().enumerate() {
+        *o = dot(mrf.features(i, a), th);
+    }
+    for (p, values) in mrf.unary_terms(i) {
+        let wp = w[p];
+        for (o, v) in out.iter_mut().zip(values) {
+            *o += wp * v;
+        }
+    }
+}
+
+/// `x·y` (equal lengths) on four independent accumulators.
+#[inline]
+fn dot(x: &[f64], y: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let (xc, xr) = x.split_at(x.len() / 4 * 4);
+    let (yc, yr) = y.split_at(xc.len());
+    for (a, b) in xc.chunks_exact(4).zip(yc.chunks_exact(4)) {
+        acc[0] += a[0] * b[0];
+        acc[1] += a[1] * b[1];
+        acc[2] += a[2] * b[2];
+        acc[3] += a[3] * b[3];
+    }
+    let mut s = (acc[0] + acc[2]) + (acc[1] + acc[3]);
+    for (a, b) in xr.iter().zip(yr) {
+        s += a * b;
+    }
+    s
 }
 
 /// `log Σ_a exp c(a)`.

@@ -328,6 +328,14 @@ fn bad_inputs_are_typed_errors() {
             "gradient_tolerance",
         ),
         (FitParams::new().memory(0).check(), "memory"),
+        (
+            FitParams::new().cost_tolerance(-1.0).check(),
+            "cost_tolerance",
+        ),
+        (
+            FitParams::new().cost_tolerance(f64::NAN).check(),
+            "cost_tolerance",
+        ),
     ] {
         assert!(
             matches!(&r, Err(ApprenticeError::InvalidParameter { name: n, .. }) if *n == name),
@@ -416,12 +424,16 @@ fn timing_of_a_grasp_sized_fit() {
     let n = d + 2;
     let l2 = vec![1e-3; n];
     let w = vec![0.01; n];
-    let reps = 50;
-    let t = std::time::Instant::now();
-    for _ in 0..reps {
-        std::hint::black_box(objective(&problems, &w, &l2, &lik).unwrap());
-    }
-    let per = t.elapsed().as_secs_f64() / reps as f64;
+    // Minimum and median over repetitions: the machine is shared, the minimum is the cost.
+    let mut times: Vec<f64> = (0..40)
+        .map(|_| {
+            let t = std::time::Instant::now();
+            std::hint::black_box(objective(&problems, &w, &l2, &lik).unwrap());
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    let (per, median) = (times[0], times[times.len() / 2]);
     let r = fit(
         &problems,
         &vec![0.0; n],
@@ -431,9 +443,10 @@ fn timing_of_a_grasp_sized_fit() {
     )
     .unwrap();
     println!(
-        "threads {}: one objective + gradient {:.2} ms; fit {:.3} s, {} iterations, {} evaluations, ‖∇J‖ {:.2e} at J {:.6e}, converged {} ({}), report {:?}",
+        "threads {}: objective() {:.2} ms (median {:.2} ms, its plan included); fit {:.3} s, {} iterations, {} evaluations, ‖∇J‖ {:.2e} at J {:.6e}, converged {} ({}), {:.2} ms per evaluation in the fit; report {:?}",
         rayon::current_num_threads(),
         per * 1e3,
+        median * 1e3,
         r.seconds,
         r.iterations,
         r.evaluations,
@@ -441,6 +454,7 @@ fn timing_of_a_grasp_sized_fit() {
         r.objective,
         r.converged,
         r.termination,
+        r.seconds / r.evaluations as f64 * 1e3,
         r.report
     );
     assert!(r.seconds < 30.0);
