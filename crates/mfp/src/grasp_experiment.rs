@@ -182,6 +182,9 @@ struct MethodOutcome {
     grasp: Option<Grasp>,
     outcome: Option<GraspOutcome>,
     plan_seconds: f64,
+    /// The grasp's point is one where some orientation succeeds (the expert grasps there):
+    /// separates a wrong point from a wrong orientation or a restart.
+    graspable_point: bool,
 }
 
 impl MethodOutcome {
@@ -542,6 +545,9 @@ fn test_view(
         let outcome = judge_grasp(truth, params.hand(), params.spread(), &mdp, plan.grasp)
             .map_err(learner_error)?;
         methods.push(MethodOutcome {
+            graspable_point: plan
+                .grasp
+                .is_some_and(|g| ceiling.orientation[g.point].is_some()),
             grasp: plan.grasp,
             outcome,
             plan_seconds,
@@ -833,6 +839,7 @@ fn view_json(run: &Run<'_>, t: &TestView) -> Value {
                     "contacts_on_handle": o.outcome.map(|x| x.contacts_on_handle),
                     "margin": o.outcome.and_then(|x| x.margin),
                     "plan_seconds": o.plan_seconds,
+                    "graspable_point": o.graspable_point,
                 }),
             );
         }
@@ -1065,6 +1072,46 @@ fn report(run: &Run<'_>, plan_stats: &[(f64, f64)], table2: Option<&TestView>) -
             100.0 * rule_points as f64 / expert_points as f64
         );
     }
+    let _ = writeln!(
+        md,
+        "\n## Where the grasps fail\n\nOver the counted views: the method gives up (no grasp, \
+         or a restart at t = 2), closes at a point where no orientation succeeds, closes at a \
+         point where some orientation succeeds but not its own, or succeeds.\n"
+    );
+    let rows: Vec<Vec<String>> = run
+        .methods
+        .iter()
+        .enumerate()
+        .map(|(k, m)| {
+            let mut counts = [0usize; 4];
+            for c in run.tests.iter().filter_map(|t| t.counted.as_ref()) {
+                let o = &c.methods[k];
+                let i = if o.success() {
+                    3
+                } else if !o.grasp.is_some_and(|g| g.closes) {
+                    0
+                } else if o.graspable_point {
+                    2
+                } else {
+                    1
+                };
+                counts[i] += 1;
+            }
+            std::iter::once(format!("`{}`", m.name()))
+                .chain(counts.iter().map(|n| n.to_string()))
+                .collect()
+        })
+        .collect();
+    md.push_str(&markdown_table(
+        &[
+            "method",
+            "gives up",
+            "ungraspable point",
+            "graspable point, failed",
+            "success",
+        ],
+        &rows,
+    ));
     let _ = writeln!(md, "\n## Does AL-MRF beat the baselines?\n");
     match run.methods.iter().position(|&m| m == GraspMethod::AlMrf) {
         None => {

@@ -413,6 +413,16 @@ fn grasp_json_contract_files_and_thread_independence() {
             "{name}"
         );
         assert!(metrics["method_details"][name]["learn_seconds"].as_f64().unwrap() >= 0.0);
+        // A success is a closing grasp at a point where the expert, judging on the same true
+        // mesh, has a successful orientation too.
+        for w in views.iter().filter(|w| w["counted"] == true) {
+            let m = &w["methods"][name];
+            if m["success"] == true {
+                assert_eq!(m["closes"], true, "{name}");
+                assert_eq!(m["graspable_point"], true, "{name}");
+                assert_eq!(w["expert_can_grasp"], true, "{name}");
+            }
+        }
     }
     assert!(
         metrics["method_details"]["al-mrf"]["likelihood_methods"]["nodes_per_layer"].is_array()
