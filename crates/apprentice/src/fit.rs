@@ -192,6 +192,64 @@ pub fn objective(
     Ok((j, g))
 }
 
+/// [`objective`] with the per-problem preparation done once — the component decomposition,
+/// the work units and pseudo-likelihood's neighbour terms at the problems' labellings — as
+/// [`fit`] does: repeated evaluations then pay for the evaluation alone.
+#[derive(Debug)]
+pub struct PreparedObjective<'a> {
+    problems: &'a [FitProblem<'a>],
+    plans: Vec<Plan>,
+    l2: &'a [f64],
+    lik: ValidLikelihoodParams,
+}
+
+impl<'a> PreparedObjective<'a> {
+    /// Prepares `J` for `problems` and `l2`. Errors: as [`objective`], except those about `w`.
+    pub fn new(
+        problems: &'a [FitProblem<'a>],
+        l2: &'a [f64],
+        lik: &ValidLikelihoodParams,
+    ) -> Result<PreparedObjective<'a>> {
+        let n = problems.first().map_or(0, |p| p.mrf.num_params());
+        validate(problems, &vec![0.0; n], l2)?;
+        Ok(PreparedObjective {
+            problems,
+            plans: plans(problems, lik),
+            l2,
+            lik: lik.clone(),
+        })
+    }
+
+    /// Number of parameters.
+    pub fn num_params(&self) -> usize {
+        self.l2.len()
+    }
+
+    /// The methods the components use, over all problems.
+    pub fn report(&self) -> ComponentReport {
+        let mut report = ComponentReport::default();
+        for p in &self.plans {
+            report.merge(&p.report());
+        }
+        report
+    }
+
+    /// `J(w)` and `∇J(w)`, bit-identical to [`objective`]. Errors: `w` of the wrong length or
+    /// not finite.
+    pub fn evaluate(&self, w: &[f64]) -> Result<(f64, Vec<f64>)> {
+        if w.len() != self.num_params() {
+            return Err(ApprenticeError::len(
+                "parameters w",
+                self.num_params(),
+                w.len(),
+            ));
+        }
+        validate_params(w, "w")?;
+        let (j, g, _) = evaluate(self.problems, &self.plans, w, self.l2, &self.lik);
+        Ok((j, g))
+    }
+}
+
 /// Minimises `J` (module docs) with L-BFGS and the Moré–Thuente line search, from `w0`.
 ///
 /// Stops when `‖∇J‖₂ ≤` [`FitParams::gradient_tolerance`] `· max(1, |J|)` (then

@@ -37,7 +37,9 @@ pub use likelihood::{
 };
 
 // fit re-exports
-pub use fit::{FitParams, FitProblem, FitResult, ValidFitParams, fit, objective};
+pub use fit::{
+    FitParams, FitProblem, FitResult, PreparedObjective, ValidFitParams, fit, objective,
+};
 
 // almrf re-exports
 pub use almrf::{AlMrf, AlMrfParams, LearnReport, Parametrisation, ValidAlMrfParams};

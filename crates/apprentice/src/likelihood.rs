@@ -466,7 +466,9 @@ impl NeighbourTerms {
         }
     }
 
-    /// Gathers `V_{i,p}` for the pseudo-likelihood nodes `pl[i]` at labelling `x`.
+    /// Gathers `V_{i,p}` for the pseudo-likelihood nodes `pl[i]` at labelling `x`: the slots
+    /// node by node, then the tables in edge order (they lie in memory in that order; read
+    /// node by node they would be read scattered).
     fn gather(mrf: &StepMrf, x: &[u32], pl: &[bool]) -> NeighbourTerms {
         let n = mrf.num_nodes();
         let mut out = NeighbourTerms {
@@ -480,34 +482,48 @@ impl NeighbourTerms {
                 let l = mrf.num_labels(i);
                 let first_term = out.terms.len();
                 for nb in mrf.neighbors(i) {
-                    let o = nb.other as usize;
-                    let xo = x[o] as usize;
-                    let lo = mrf.num_labels(o);
-                    for (p, table) in mrf.edge_terms(nb.edge as usize) {
-                        let start = match out.terms[first_term..].iter().find(|t| t.0 as usize == p)
-                        {
-                            Some(t) => t.1,
-                            None => {
-                                let start = out.values.len();
-                                out.values.resize(start + l, 0.0);
-                                out.terms.push((p as u32, start));
-                                start
-                            }
-                        };
-                        let v = &mut out.values[start..start + l];
-                        if nb.first {
-                            for (a, va) in v.iter_mut().enumerate() {
-                                *va += table[a * lo + xo];
-                            }
-                        } else {
-                            for (va, t) in v.iter_mut().zip(&table[xo * l..(xo + 1) * l]) {
-                                *va += t;
-                            }
+                    for (p, _) in mrf.edge_terms(nb.edge as usize) {
+                        if !out.terms[first_term..].iter().any(|t| t.0 as usize == p) {
+                            out.terms.push((p as u32, out.values.len()));
+                            out.values.resize(out.values.len() + l, 0.0);
                         }
                     }
                 }
             }
             out.offsets.push(out.terms.len());
+        }
+        let slot = |terms: &[(u32, usize)], p: usize| {
+            terms
+                .iter()
+                .find(|t| t.0 as usize == p)
+                .expect("a slot for every parameter of the node's edges")
+                .1
+        };
+        for e in 0..mrf.num_edges() {
+            let (i, j) = mrf.edge(e);
+            let (i, j) = (i as usize, j as usize);
+            if !(pl[i] || pl[j]) {
+                continue;
+            }
+            let (li, lj) = (mrf.num_labels(i), mrf.num_labels(j));
+            let (xi, xj) = (x[i] as usize, x[j] as usize);
+            for (p, table) in mrf.edge_terms(e) {
+                if pl[i] {
+                    let start = slot(&out.terms[out.offsets[i]..out.offsets[i + 1]], p);
+                    for (a, v) in out.values[start..start + li].iter_mut().enumerate() {
+                        *v += table[a * lj + xj];
+                    }
+                }
+                if pl[j] {
+                    let start = slot(&out.terms[out.offsets[j]..out.offsets[j + 1]], p);
+                    for (v, t) in out.values[start..start + lj]
+                        .iter_mut()
+                        .zip(&table[xi * lj..(xi + 1) * lj])
+                    {
+                        *v += t;
+                    }
+                }
+            }
         }
         out
     }

@@ -2,8 +2,8 @@
 //! reproducibility across thread counts, typed input errors.
 
 use apprentice::{
-    ApprenticeError, FitParams, FitProblem, LargeComponents, LikelihoodParams, StepMrf,
-    ValidLikelihoodParams, expected_statistics, fit, log_likelihood, objective,
+    ApprenticeError, FitParams, FitProblem, LargeComponents, LikelihoodParams, PreparedObjective,
+    StepMrf, ValidLikelihoodParams, expected_statistics, fit, log_likelihood, objective,
 };
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
@@ -89,6 +89,39 @@ fn objective_is_the_weighted_regularised_negative_likelihood() {
             );
         }
     }
+}
+
+/// The prepared objective evaluates exactly what `objective` does, at any point.
+#[test]
+fn prepared_objective_is_the_objective() {
+    let data = Data::new(29, 9, 12, 3);
+    let problems = data.problems();
+    let n = data.raw.n_params;
+    let l2 = vec![0.2; n];
+    let mut rng = ChaCha8Rng::seed_from_u64(30);
+    for lik in [exact(), pseudo()] {
+        let prepared = PreparedObjective::new(&problems, &l2, &lik).unwrap();
+        assert_eq!(prepared.num_params(), n);
+        for _ in 0..3 {
+            let w = data.raw.random_w(2.0, &mut rng);
+            let (j, g) = objective(&problems, &w, &l2, &lik).unwrap();
+            let (pj, pg) = prepared.evaluate(&w).unwrap();
+            assert_eq!(j.to_bits(), pj.to_bits());
+            assert!(g.iter().zip(&pg).all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+        assert!(matches!(
+            prepared.evaluate(&vec![0.0; n + 1]),
+            Err(ApprenticeError::LengthMismatch { .. })
+        ));
+        assert!(matches!(
+            prepared.evaluate(&vec![f64::NAN; n]),
+            Err(ApprenticeError::NonFinite { .. })
+        ));
+    }
+    assert!(matches!(
+        PreparedObjective::new(&problems, &l2[1..], &exact()),
+        Err(ApprenticeError::LengthMismatch { .. })
+    ));
 }
 
 /// Concavity: from five random starts L-BFGS reaches the same optimum (exact likelihood and
@@ -424,6 +457,21 @@ fn timing_of_a_grasp_sized_fit() {
     let n = d + 2;
     let l2 = vec![1e-3; n];
     let w = vec![0.01; n];
+    let prepared = PreparedObjective::new(&problems, &l2, &lik).unwrap();
+    let mut prep: Vec<f64> = (0..40)
+        .map(|_| {
+            let t = std::time::Instant::now();
+            std::hint::black_box(prepared.evaluate(&w).unwrap());
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    prep.sort_by(f64::total_cmp);
+    println!(
+        "threads {}: prepared evaluation {:.2} ms (median {:.2} ms)",
+        rayon::current_num_threads(),
+        prep[0] * 1e3,
+        prep[prep.len() / 2] * 1e3
+    );
     // Minimum and median over repetitions: the machine is shared, the minimum is the cost.
     let mut times: Vec<f64> = (0..40)
         .map(|_| {
