@@ -16,8 +16,15 @@
 //! Evaluation: every problem is cut into fixed work units ([`crate::likelihood`]); all units of
 //! all problems run in parallel on rayon's pool, and their results are summed in problem then
 //! unit order, so `J` and `∇J` are bit-identical whatever the thread count. The component
-//! decomposition is computed once per fit. argmin asks for the cost and the gradient
-//! separately at the same point; the last evaluation is cached so each point costs one pass.
+//! decomposition (and pseudo-likelihood's neighbour terms) are prepared once per fit
+//! ([`PreparedObjective`] offers the same to callers). argmin asks for the cost and the
+//! gradient separately at the same point; the last evaluation is cached so each point costs
+//! one pass.
+//!
+//! Stopping: `‖∇J‖₂ ≤ tol · max(1, |J|)` — relative to the objective's scale, so that summing
+//! rather than averaging over thousands of nodes does not make the test unreachable in double
+//! precision — or the iteration budget; a failed line search restarts L-BFGS with an empty
+//! memory while the runs still progress ([`fit`]).
 
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};

@@ -57,6 +57,19 @@
 //! consistent estimator of `w`, and it costs `O(Σ_i L_i (d + deg i))` per evaluation. This is
 //! why it is the default ([`LargeComponents::PseudoLikelihood`]).
 //!
+//! With the labelling fixed (as it is throughout a fit), the neighbour part is linear in `w`
+//! with constant coefficients: `Σ_{e=(i,j)} p_e(a, x^E_j) = Σ_p w_p V_{i,p}(a)`,
+//! `V_{i,p}(a) = Σ_{e=(i,j)} T_{e,p}(a, x^E_j)`. The `V_{i,p}` are gathered once per model
+//! and labelling, so an evaluation costs `O(Σ_i L_i (d + #params of i's edges))`: a
+//! multinomial logistic regression with the neighbour sums as extra features.
+//!
+//! # Work units and reproducibility
+//!
+//! The components are cut into work units that depend on the model and the parameters alone
+//! (runs of at most 1,024 per-node terms; runs of exact components up to `2^14` labellings;
+//! one mean-field component each). Units run in parallel on rayon's pool and their results are
+//! summed in unit order, so values and gradients are bit-identical whatever the thread count.
+//!
 //! # Large components: naive mean field
 //!
 //! With a fully factorised `q(x) = Π_i q_i(x_i)`, Gibbs' inequality gives the lower bound
