@@ -21,6 +21,7 @@ pub mod fit;
 pub mod grasp;
 pub mod layered;
 pub mod likelihood;
+pub mod max_margin;
 pub mod maxent;
 pub mod plan;
 pub mod step;
@@ -62,4 +63,11 @@ pub use grasp::{
     NO_GRASP, RESTART_AT_POSE, axis_orientation, classifier_labels, classifier_mdp,
     closing_direction, demonstration_trajectories, grasp_expert_labels, grasp_mdp, grasp_of_policy,
     judge_grasp, patch_orientation, principal_axis,
+};
+
+// max_margin re-exports
+pub use max_margin::{
+    HammingLoss, MaxMarginParams, MaxMarginReport, MaxMarginResult, MaxMarginSolver,
+    ValidMaxMarginParams, learn_amn_max_margin, loss_augmented_map, margin_objective,
+    train_max_margin,
 };

@@ -1,10 +1,11 @@
 //! Integration tests of `apprentice`.
 mod maxent;
 mod grasp;
-mod almrf;
 mod step;
+mod almrf;
 mod likelihood;
 mod plan;
+mod fit;
 mod proposition1;
 mod layered;
-mod fit;
+mod max_margin;
