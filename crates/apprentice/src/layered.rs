@@ -189,7 +189,10 @@ impl Layer {
 
     /// Reward feature dimension.
     pub fn dim(&self) -> usize {
-        self.features.len().checked_div(self.num_rows()).unwrap_or(0)
+        self.features
+            .len()
+            .checked_div(self.num_rows())
+            .unwrap_or(0)
     }
 
     /// All reward features, `rows × dim` row-major.
@@ -383,7 +386,11 @@ impl LayeredMdp {
     /// Checks that `theta` has `d` finite entries.
     pub fn check_theta(&self, theta: &[f64]) -> Result<()> {
         if theta.len() != self.dim {
-            return Err(ApprenticeError::len("reward weights θ", self.dim, theta.len()));
+            return Err(ApprenticeError::len(
+                "reward weights θ",
+                self.dim,
+                theta.len(),
+            ));
         }
         if let Some(k) = theta.iter().position(|v| !v.is_finite()) {
             return Err(ApprenticeError::NonFinite {
@@ -571,7 +578,10 @@ impl ExpertLabels {
     /// The states visited by `trajectories` (step `t` of a trajectory at layer `t`) labelled
     /// with the actions taken there. A state visited twice at one step with two different
     /// actions is an error (the experts here are deterministic).
-    pub fn from_trajectories(mdp: &LayeredMdp, trajectories: &[Trajectory]) -> Result<ExpertLabels> {
+    pub fn from_trajectories(
+        mdp: &LayeredMdp,
+        trajectories: &[Trajectory],
+    ) -> Result<ExpertLabels> {
         let mut labels: Vec<Vec<Option<u32>>> = mdp
             .layers()
             .iter()
@@ -680,7 +690,10 @@ impl Trajectory {
                     return Err(ApprenticeError::param(
                         "trajectory",
                         s2,
-                        format!("step {}: state {s2} is not a successor of ({s}, {a})", t + 1),
+                        format!(
+                            "step {}: state {s2} is not a successor of ({s}, {a})",
+                            t + 1
+                        ),
                     ));
                 }
             }

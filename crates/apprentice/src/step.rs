@@ -483,7 +483,10 @@ impl StepMrf {
     /// Adds `scale · ∂u_i(a)/∂w` to `grad` (node `i` at label `a`).
     pub fn add_label_statistics(&self, i: usize, a: usize, scale: f64, grad: &mut [f64]) {
         let off = self.theta_offset(i);
-        for (g, f) in grad[off..off + self.dim].iter_mut().zip(self.features(i, a)) {
+        for (g, f) in grad[off..off + self.dim]
+            .iter_mut()
+            .zip(self.features(i, a))
+        {
             *g += scale * f;
         }
         for (p, values) in self.unary_terms(i) {
