@@ -447,3 +447,59 @@ fn typed_errors() {
         Err(ApprenticeError::NonFinite { .. })
     ));
 }
+
+/// The grasp's classifier layer on one default view of a procedural mug (the layer the AMN
+/// learns in the experiment): max margin against the likelihood-trained AMN, time and training
+/// Hamming error. Run in release:
+/// `cargo test --release -p apprentice --test integration -- --ignored max_margin::timing --nocapture`.
+#[test]
+#[ignore]
+fn timing_on_a_grasp_classifier_layer() {
+    use apprentice::{AlMrf, classifier_labels, classifier_mdp};
+    use envs::grasp::{GraspMdp, GraspParams, GraspView, MugShape, SuccessParams, TrueMesh};
+    let params = GraspParams::new().check().unwrap();
+    let mug = MugShape::random(&mut ChaCha8Rng::seed_from_u64(5))
+        .build()
+        .unwrap();
+    let view = GraspView::capture(&mug, 0, &params, &mut ChaCha8Rng::seed_from_u64(6)).unwrap();
+    let mdp = GraspMdp::build(&view, &params).unwrap();
+    let truth = TrueMesh::new(&mug, SuccessParams::default().check().unwrap()).unwrap();
+    let expert = envs::grasp::expert_labels(
+        &truth,
+        params.hand(),
+        mdp.poses(),
+        mdp.num_orientations(),
+        params.spread(),
+    )
+    .unwrap();
+    let layer = classifier_mdp(&mdp).unwrap();
+    let labels = classifier_labels(&mdp, &expert).unwrap();
+    let data = [(&layer, &labels)];
+    let t = std::time::Instant::now();
+    let lik = AlMrf::learn(&data, &AlMrfParams::amn().check().unwrap()).unwrap();
+    let lik_s = t.elapsed().as_secs_f64();
+    let truth_x: Vec<u32> = labels.labels[0].iter().map(|a| a.unwrap()).collect();
+    let lik_err = hamming(&lik.plan(&layer).unwrap().policy[0], &truth_x);
+    eprintln!(
+        "points {}, edges {}: likelihood AMN {lik_s:.3} s, training errors {lik_err}, λ {:.4}",
+        layer.layer(0).num_states(),
+        layer.layer(0).graph().num_edges(),
+        lik.lambda()
+    );
+    for solver in [MaxMarginSolver::CuttingPlane, MaxMarginSolver::Subgradient] {
+        let p = MaxMarginParams::new().solver(solver).check().unwrap();
+        let (model, r) = learn_amn_max_margin(&data, &p).unwrap();
+        eprintln!(
+            "{solver:?}: {:.3} s, {} iterations, J {:.4} (start {:.1}), gap {:?}, training errors {} / {}, λ {:.4}; {}",
+            r.seconds,
+            r.iterations,
+            r.objective,
+            r.start_objective,
+            r.duality_gap,
+            r.training_errors,
+            r.training_nodes,
+            model.lambda(),
+            r.termination
+        );
+    }
+}
