@@ -14,7 +14,7 @@
 //! ```
 //!
 //! subject to `w_p ≥ 0` for the constrained parameters (λ). The bracket is the structured hinge
-//! (Taskar et al. 2004, Eq. 6 with the slack at its optimum): it is ≥ 0 (take `x = x^k`), convex
+//! (Taskar et al. 2004, with each slack at its optimum): it is ≥ 0 (take `x = x^k`), convex
 //! and piecewise linear in `w`, so `J` is ρ-strongly convex. Normalising Δ by the node count is
 //! a reparametrisation, not a different model: `J(w; ρ, Δ/N) = J(N w; ρ/N², Δ)/N` for one
 //! problem; it only makes ρ comparable across problems of different sizes.
@@ -68,7 +68,7 @@
 //!
 //! which gives `J(w̄_T) − J* ≤ 2G²/(ρ(T+1))` for subgradients bounded by G. `Π` projects onto
 //! `{w : w_p ≥ 0 for p constrained, ‖w‖ ≤ r_t}` with `r_t = √(2 J_best/ρ)`, `J_best` the
-//! lowest `J` seen so far (at least `J(0)`'s): the minimiser lies in that ball
+//! lowest of `J(0)` and the `J` seen so far: the minimiser lies in that ball
 //! (`½ρ‖w*‖² ≤ J(w*) ≤ J_best`), so the projection never moves an iterate away from it and the
 //! bound holds; the projection onto an orthant face intersected with a ball centred at 0 is
 //! clipping followed by radial scaling. With a small ρ the first steps `2/ρ` are long, and the
