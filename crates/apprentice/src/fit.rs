@@ -45,7 +45,8 @@ const MAX_RESTARTS: usize = 5;
 /// Parameters of [`fit`], unchecked; [`FitParams::check`] validates them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FitParams {
-    /// Most L-BFGS iterations (≥ 1; default 200).
+    /// Most L-BFGS iterations (≥ 1; default 2,000: a cap, not a budget — the grasp fit converges
+    /// in about 1,000 iterations, 3 s).
     pub max_iterations: u64,
     /// Converged when `‖∇J(w)‖₂ ≤ gradient_tolerance · max(1, |J(w)|)` (> 0, finite; default
     /// `1e-6`). Relative to the objective's scale, so that rescaling all problem weights
@@ -64,7 +65,7 @@ pub struct FitParams {
 impl Default for FitParams {
     fn default() -> Self {
         FitParams {
-            max_iterations: 200,
+            max_iterations: 2000,
             gradient_tolerance: 1e-6,
             memory: 10,
             cost_tolerance: 0.0,

@@ -60,7 +60,8 @@
 //! ([`AlMrf::plan`]); MaxEnt IRL learns from the demonstrations' trajectories and plans with
 //! the optimal policy of the learned reward; AMN ([`AlMrfParams::amn`]) and logistic regression
 //! ([`AlMrfParams::logistic`]) learn the classifiers' layer, pick a point (AMN: the largest unary
-//! margin among the points its MAP labelling labels grasp, none: no grasp; logistic
+//! margin among the points its MAP labelling labels grasp, or among all points when it labels
+//! none; logistic
 //! regression: the largest `θ·φ₁`) and close there with the principal-axis rule.
 //! [`judge_grasp`] is the success test of the executed grasp on the true mesh.
 
@@ -642,7 +643,7 @@ impl GraspModel {
     ///   plan ([`grasp_of_policy`]);
     /// - MaxEnt IRL: the optimal policy of the learned reward on the same MDP;
     /// - AMN: the MAP labelling of the classifiers' layer; the grasp point is the point with
-    ///   the largest unary margin among those labelled grasp (none: no grasp);
+    ///   the largest unary margin among those labelled grasp (among all points when none is);
     /// - logistic regression: the point with the largest `θ·φ₁`;
     /// - the classifiers close at their point with the principal-axis rule's orientation
     ///   ([`patch_orientation`]; no axis or no pose: no grasp).
@@ -681,8 +682,14 @@ impl GraspModel {
                 let margin: Vec<f64> = (0..np)
                     .map(|p| plan.q[0][2 * p + g] - plan.q[0][2 * p + r])
                     .collect();
-                let labelled =
-                    |p: usize| *method == GraspMethod::Logistic || plan.policy[0][p] == GRASP;
+                // AMN: the best point among those its MAP labels grasp; when the MAP labels
+                // none (the positives are ~4 % of the training points, so an all-restart MAP
+                // is common), the classifier's most confident point, as for logistic
+                // regression: a classifier asked to grasp grasps where it is surest.
+                let any_grasp = plan.policy[0].contains(&GRASP);
+                let labelled = |p: usize| {
+                    *method == GraspMethod::Logistic || !any_grasp || plan.policy[0][p] == GRASP
+                };
                 let mut best: Option<(usize, f64)> = None;
                 for (p, &m) in margin.iter().enumerate() {
                     if labelled(p) && best.is_none_or(|(_, b)| m > b) {

@@ -378,7 +378,7 @@ fn bad_inputs_are_typed_errors() {
     let d = FitParams::new();
     assert_eq!(
         (d.max_iterations, d.gradient_tolerance, d.memory),
-        (200, 1e-6, 10)
+        (2000, 1e-6, 10)
     );
 }
 

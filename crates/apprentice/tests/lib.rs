@@ -1,11 +1,11 @@
 //! Integration tests of `apprentice`.
-mod maxent;
-mod grasp;
-mod step;
 mod almrf;
-mod likelihood;
-mod plan;
 mod fit;
-mod proposition1;
+mod grasp;
 mod layered;
+mod likelihood;
 mod max_margin;
+mod maxent;
+mod plan;
+mod proposition1;
+mod step;

@@ -27,7 +27,13 @@
 //!   bias the pairwise terms) — then planned with Algorithm 2 ([`AlMrf::plan`]).
 //!   `maxent-irl`: [`MaxEntIrl::learn`] on the trajectories, then the optimal policy of the
 //!   learned reward ([`MaxEntIrl::plan`]). `al-mrf-lambda0`: [`AlMrfParams::no_lambda`], the
-//!   ablation without pairwise terms.
+//!   ablation without pairwise terms. `al-mrf-stationary`: AL-MRF on the *stationary* reading
+//!   of the same demonstrations — every demonstrated state labelled, at every step, with the
+//!   action first demonstrated there. Per-step labels give one labelled state per trajectory
+//!   and step, so with a few demonstrations hardly any pair of labelled states are neighbours
+//!   in one layer and λ has no data; the stationary reading assumes the expert's policy does
+//!   not depend on time (true of the optimal policy away from the horizon) and gives each layer
+//!   the trajectories' neighbouring states.
 //! - **Regularisation, the same budget for every method.** One L2 weight `l2` per method, chosen
 //!   from the grid `--l2` (default 0.01, 0.1, 1) on `--tune-trials` tuning trials (default 5)
 //!   whose seeds are disjoint from the measured ones: the value with the highest mean normalised
@@ -113,10 +119,18 @@ pub enum IrlMethod {
     MaxEnt,
     /// AL-MRF with λ = 0 (no pairwise terms).
     AlMrfLambda0,
+    /// AL-MRF on stationary labels: every demonstrated state labelled with its demonstrated
+    /// action at every step (module docs).
+    AlMrfStationary,
 }
 
 /// Every method, in report order.
-pub const METHODS: [IrlMethod; 3] = [IrlMethod::AlMrf, IrlMethod::MaxEnt, IrlMethod::AlMrfLambda0];
+pub const METHODS: [IrlMethod; 4] = [
+    IrlMethod::AlMrf,
+    IrlMethod::MaxEnt,
+    IrlMethod::AlMrfLambda0,
+    IrlMethod::AlMrfStationary,
+];
 
 impl IrlMethod {
     /// The name in JSON and reports.
@@ -125,13 +139,16 @@ impl IrlMethod {
             IrlMethod::AlMrf => "al-mrf",
             IrlMethod::MaxEnt => "maxent-irl",
             IrlMethod::AlMrfLambda0 => "al-mrf-lambda0",
+            IrlMethod::AlMrfStationary => "al-mrf-stationary",
         }
     }
 
     /// The hyper-parameters at `l2`, printed (for `config.toml`).
     fn describe(self, l2: f64) -> Result<String, CliError> {
         Ok(match self {
-            IrlMethod::AlMrf | IrlMethod::AlMrfLambda0 => format!("{:?}", self.almrf(l2)?),
+            IrlMethod::AlMrf | IrlMethod::AlMrfLambda0 | IrlMethod::AlMrfStationary => {
+                format!("{:?}", self.almrf(l2)?)
+            }
             IrlMethod::MaxEnt => format!(
                 "{:?} (l2 divided by the number of demonstrations)",
                 MaxEntParams::new().l2(l2).check()?
@@ -307,6 +324,24 @@ fn label_counts(mdp: &LayeredMdp, labels: &ExpertLabels) -> (usize, usize) {
     (labels.num_labelled(), edges)
 }
 
+/// The stationary reading of the demonstrations: every state a demonstration visits (outside the
+/// absorbing cells: `labels` are the cut prefixes) is labelled, at every step, with the action
+/// first demonstrated there. It assumes the expert's policy does not depend on time — true of
+/// the optimal policy away from the horizon, and what makes the MRF's pairwise terms learnable
+/// from one trajectory (its states are neighbours of each other, but one per step).
+fn stationary_labels(mdp: &LayeredMdp, labels: &[Trajectory]) -> ExpertLabels {
+    let n = mdp.layer(0).num_states();
+    let mut first: Vec<Option<u32>> = vec![None; n];
+    for tr in labels {
+        for &(s, a) in &tr.steps {
+            first[s as usize].get_or_insert(a);
+        }
+    }
+    ExpertLabels {
+        labels: vec![first; mdp.horizon()],
+    }
+}
+
 fn learn_policy(
     method: IrlMethod,
     l2: f64,
@@ -321,8 +356,12 @@ fn learn_policy(
                 .plan(&p.mdp)?
                 .0
         }
-        IrlMethod::AlMrf | IrlMethod::AlMrfLambda0 => {
-            let labels = ExpertLabels::from_trajectories(&p.mdp, labels)?;
+        IrlMethod::AlMrf | IrlMethod::AlMrfLambda0 | IrlMethod::AlMrfStationary => {
+            let labels = if method == IrlMethod::AlMrfStationary {
+                stationary_labels(&p.mdp, labels)
+            } else {
+                ExpertLabels::from_trajectories(&p.mdp, labels)?
+            };
             AlMrf::learn(&[(&p.mdp, &labels)], &method.almrf(l2)?)?
                 .plan(&p.mdp)?
                 .policy

@@ -394,7 +394,11 @@ fn grasp_json_contract_files_and_thread_independence() {
     // One thread gives the same numbers (no --out this time).
     let plain = tiny_grasp_args(None);
     let refs: Vec<&str> = plain.iter().map(String::as_str).collect();
-    assert_eq!(v, last_json(&mfp_threads(&refs, 1)), "thread-count independent");
+    assert_eq!(
+        v,
+        last_json(&mfp_threads(&refs, 1)),
+        "thread-count independent"
+    );
 
     let metrics: Value = serde_json::from_str(&read(&out.join("metrics.json"))).unwrap();
     assert_eq!(metrics["methods"], v["methods"]);
@@ -412,7 +416,12 @@ fn grasp_json_contract_files_and_thread_independence() {
             v["methods"][name]["mean"].as_f64(),
             "{name}"
         );
-        assert!(metrics["method_details"][name]["learn_seconds"].as_f64().unwrap() >= 0.0);
+        assert!(
+            metrics["method_details"][name]["learn_seconds"]
+                .as_f64()
+                .unwrap()
+                >= 0.0
+        );
         // A success is a closing grasp at a point where the expert, judging on the same true
         // mesh, has a successful orientation too.
         for w in views.iter().filter(|w| w["counted"] == true) {
@@ -446,8 +455,14 @@ fn grasp_json_contract_files_and_thread_independence() {
 
 #[test]
 fn grasp_refuses_bad_input() {
-    assert_refused(&["grasp", "--test", "procedural:nosuchkind:1"], "an unknown kind");
-    assert_refused(&["grasp", "--test", "procedural:mug:x"], "a non-integer seed");
+    assert_refused(
+        &["grasp", "--test", "procedural:nosuchkind:1"],
+        "an unknown kind",
+    );
+    assert_refused(
+        &["grasp", "--test", "procedural:mug:x"],
+        "a non-integer seed",
+    );
     assert_refused(&["grasp", "--train", "/no/such/mesh.obj"], "a missing mesh");
     assert_refused(&["grasp", "--methods", "al-mrf,nope"], "an unknown method");
     assert_refused(&["grasp", "--methods", "amn,amn"], "a repeated method");
@@ -460,7 +475,12 @@ fn grasp_refuses_bad_input() {
 }
 
 /// The methods of `mfp gridworld --irl`.
-const IRL_METHODS: [&str; 3] = ["al-mrf", "maxent-irl", "al-mrf-lambda0"];
+const IRL_METHODS: [&str; 4] = [
+    "al-mrf",
+    "maxent-irl",
+    "al-mrf-lambda0",
+    "al-mrf-stationary",
+];
 
 #[test]
 fn gridworld_irl_json_contract_out_and_reproducibility() {
@@ -484,7 +504,7 @@ fn gridworld_irl_json_contract_out_and_reproducibility() {
     assert_eq!(v["trials"], 2);
     assert_eq!(v["demos"], serde_json::json!([1, 2]), "sorted counts");
     let methods = v["methods"].as_object().expect("a methods object");
-    assert_eq!(methods.len(), 6);
+    assert_eq!(methods.len(), 2 * IRL_METHODS.len());
     for f in ["smooth", "nonsmooth"] {
         for m in IRL_METHODS {
             let e = &v["methods"][format!("{f}/{m}")];
@@ -522,7 +542,11 @@ fn gridworld_irl_json_contract_out_and_reproducibility() {
         assert_eq!(d["tuning_mean_value"].as_array().unwrap().len(), 3, "{m}");
     }
     let svg = read(&out.join("irl_smooth.svg"));
-    assert_eq!(svg.matches("<path ").count(), 3, "one line per method");
+    assert_eq!(
+        svg.matches("<path ").count(),
+        IRL_METHODS.len(),
+        "one line per method"
+    );
     assert_eq!(png_size(&out.join("irl_smooth.png")), mfp::plot::PNG_SIZE);
     assert!(!out.join("irl_nonsmooth.svg").exists());
     let config: toml::Table = toml::from_str(&read(&out.join("config.toml"))).unwrap();
@@ -538,10 +562,16 @@ fn gridworld_irl_json_contract_out_and_reproducibility() {
 #[test]
 fn gridworld_irl_refuses_bad_input() {
     assert_refused(&["gridworld", "--irl", "--trials", "0"], "zero trials");
-    assert_refused(&["gridworld", "--irl", "--demos", "0"], "zero demonstrations");
+    assert_refused(
+        &["gridworld", "--irl", "--demos", "0"],
+        "zero demonstrations",
+    );
     assert_refused(&["gridworld", "--irl", "--demos", "2,2"], "repeated count");
     assert_refused(&["gridworld", "--irl", "--l2", "-1"], "negative L2 weight");
-    assert_refused(&["gridworld", "--irl", "--l2", "0.1,0.1"], "repeated L2 weight");
+    assert_refused(
+        &["gridworld", "--irl", "--l2", "0.1,0.1"],
+        "repeated L2 weight",
+    );
     assert_refused(
         &["gridworld", "--irl", "--tune-trials", "0"],
         "tuning without trials",
