@@ -448,16 +448,20 @@ pub enum GraspMethod {
     Logistic,
     /// The ablation "AL-MRF, λ = 0" ([`AlMrfParams::no_lambda`]).
     AlMrfLambda0,
+    /// Taskar's AMN trained by max margin ([`crate::learn_amn_max_margin`]) on the classifiers'
+    /// layer, the same decision rule as [`GraspMethod::Amn`].
+    AmnMaxMargin,
 }
 
 impl GraspMethod {
     /// Every method, in report order.
-    pub const ALL: [GraspMethod; 5] = [
+    pub const ALL: [GraspMethod; 6] = [
         GraspMethod::AlMrf,
         GraspMethod::MaxEntIrl,
         GraspMethod::Amn,
         GraspMethod::Logistic,
         GraspMethod::AlMrfLambda0,
+        GraspMethod::AmnMaxMargin,
     ];
 
     /// The name in JSON and on the command line.
@@ -468,6 +472,7 @@ impl GraspMethod {
             GraspMethod::Amn => "amn",
             GraspMethod::Logistic => "logistic",
             GraspMethod::AlMrfLambda0 => "al-mrf-lambda0",
+            GraspMethod::AmnMaxMargin => "amn-max-margin",
         }
     }
 
@@ -478,16 +483,21 @@ impl GraspMethod {
 
     /// Whether the method learns orientations (the others close by the principal-axis rule).
     pub fn learns_orientations(self) -> bool {
-        !matches!(self, GraspMethod::Amn | GraspMethod::Logistic)
+        !matches!(
+            self,
+            GraspMethod::Amn | GraspMethod::Logistic | GraspMethod::AmnMaxMargin
+        )
     }
 
-    /// The AL-MRF switches of the method (`None` for MaxEnt IRL).
+    /// The AL-MRF switches of the method (`None` for MaxEnt IRL; the max-margin AMN's are
+    /// [`AlMrfParams::amn`]'s, its training is [`crate::learn_amn_max_margin`]).
     pub fn almrf_params(self) -> Option<AlMrfParams> {
         match self {
             GraspMethod::AlMrf => Some(AlMrfParams::al_mrf()),
             GraspMethod::Amn => Some(AlMrfParams::amn()),
             GraspMethod::Logistic => Some(AlMrfParams::logistic()),
             GraspMethod::AlMrfLambda0 => Some(AlMrfParams::no_lambda()),
+            GraspMethod::AmnMaxMargin => Some(AlMrfParams::amn()),
             GraspMethod::MaxEntIrl => None,
         }
     }
@@ -594,10 +604,13 @@ impl GraspModel {
                         .iter()
                         .map(|v| (&v.classifier, &v.classifier_labels))
                         .collect();
-                    Ok(GraspModel::Classifier {
-                        method,
-                        model: AlMrf::learn(&data, &params)?,
-                    })
+                    let model = if method == GraspMethod::AmnMaxMargin {
+                        crate::learn_amn_max_margin(&data, &crate::MaxMarginParams::new().check()?)?
+                            .0
+                    } else {
+                        AlMrf::learn(&data, &params)?
+                    };
+                    Ok(GraspModel::Classifier { method, model })
                 }
             }
         }

@@ -18,8 +18,10 @@
 //! - **Methods** (`--methods`, default all): `al-mrf` (AL-MRF, Algorithm 2's plan),
 //!   `maxent-irl` (maximum causal entropy IRL on the demonstrations, the optimal policy of the
 //!   learned reward), `amn` and `logistic` (classifiers of the points by R1 at `t = 1`, closing
-//!   by the principal-axis rule), and the ablation `al-mrf-lambda0`, each with its documented
-//!   defaults ([`apprentice::GraspModel::learn`]); none is tuned for this run.
+//!   by the principal-axis rule), the ablation `al-mrf-lambda0`, and `amn-max-margin` (the
+//!   AMN trained by max margin, Taskar et al. 2004, [`apprentice::learn_amn_max_margin`]), each
+//!   with its documented defaults ([`apprentice::GraspModel::learn`]); none is tuned for this
+//!   run (the same budget, zero, for every method).
 //! - **Test.** Every `--test` object (default: the metaworld mug of `data/objects` and four
 //!   procedural kinds with handles: a mug, a kettle, a pitcher and a teapot, seed 1 each) ×
 //!   `--views` views × `--seeds` camera-noise seeds (default 2): seed `k` of view `v` captures
@@ -109,7 +111,7 @@ pub struct GraspOptions {
     #[arg(long, default_value_t = 8)]
     pub views: usize,
     /// Methods, comma-separated or repeated: al-mrf, maxent-irl, amn, logistic,
-    /// al-mrf-lambda0 [default: all].
+    /// al-mrf-lambda0, amn-max-margin [default: all].
     #[arg(long, value_delimiter = ',', num_args = 1..)]
     pub methods: Vec<String>,
     /// Training views (those with the most expert grasp points).
@@ -1066,7 +1068,7 @@ fn report(run: &Run<'_>, plan_stats: &[(f64, f64)], table2: Option<&TestView>) -
     if expert_points > 0 {
         let _ = writeln!(
             md,
-            "\nThe principal-axis closing rule of `amn` and `logistic`: at the {expert_points} \
+            "\nThe principal-axis closing rule of `amn`, `amn-max-margin` and `logistic`: at the {expert_points} \
              points of the counted views where some orientation succeeds, the rule's \
              orientation succeeds at {rule_points} ({:.1} %).",
             100.0 * rule_points as f64 / expert_points as f64

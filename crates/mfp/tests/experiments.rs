@@ -341,7 +341,14 @@ fn gridworld_refuses_bad_input() {
 }
 
 /// The grasp methods, in the order of `mfp grasp`'s reports.
-const GRASP_METHODS: [&str; 5] = ["al-mrf", "maxent-irl", "amn", "logistic", "al-mrf-lambda0"];
+const GRASP_METHODS: [&str; 6] = [
+    "al-mrf",
+    "maxent-irl",
+    "amn",
+    "logistic",
+    "al-mrf-lambda0",
+    "amn-max-margin",
+];
 
 /// A tiny `mfp grasp`: one procedural mug to train on, another to test on, 2 views, 1 seed.
 fn tiny_grasp_args(out: Option<&str>) -> Vec<String> {
