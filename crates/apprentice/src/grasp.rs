@@ -632,6 +632,17 @@ impl GraspModel {
         }
     }
 
+    /// The learned pairwise weights `(λ, μ)` of the MRF models (0 where a switch removes the
+    /// term; `None` for MaxEnt IRL).
+    pub fn pairwise(&self) -> Option<(f64, f64)> {
+        match self {
+            GraspModel::Mrf { model, .. } | GraspModel::Classifier { model, .. } => {
+                Some((model.lambda(), model.mu()))
+            }
+            GraspModel::MaxEnt(_) => None,
+        }
+    }
+
     /// The AL-MRF learning report (`None` for MaxEnt IRL).
     pub fn almrf_report(&self) -> Option<&LearnReport> {
         match self {

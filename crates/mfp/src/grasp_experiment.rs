@@ -739,6 +739,10 @@ fn write_outputs(out: &Path, run: &Run<'_>, json: &Value, wall: Instant) -> Resu
             "plan_seconds_max": plan_stats[k].1,
             "theta": model.theta(),
         });
+        if let Some((lambda, mu)) = model.pairwise() {
+            entry["lambda"] = json!(lambda);
+            entry["mu"] = json!(mu);
+        }
         if let Some(r) = model.almrf_report() {
             entry["learn_report"] = serde_json::to_value(r).unwrap_or(Value::Null);
             entry["likelihood_methods"] = json!({
