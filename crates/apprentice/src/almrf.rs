@@ -122,6 +122,7 @@ pub struct AlMrfParams {
     fit: FitParams,
     layers: Option<Vec<usize>>,
     rounds: usize,
+    independent: Vec<usize>,
 }
 
 impl Default for AlMrfParams {
@@ -137,6 +138,7 @@ impl Default for AlMrfParams {
             fit: FitParams::new(),
             layers: None,
             rounds: 3,
+            independent: Vec::new(),
         }
     }
 }
@@ -219,6 +221,17 @@ impl AlMrfParams {
     /// learn the grasp's R1 at `t = 1` only.
     pub fn layers(mut self, layers: Option<Vec<usize>>) -> Self {
         self.layers = layers;
+        self
+    }
+
+    /// Layers whose states are independent draws of one state rather than distinct states
+    /// (default none): their step MRF gets no pairwise terms, only the unaries (including the
+    /// `i = j` part of the μ term). The grasp's training MDP has one start state per
+    /// demonstration — k observations of the one start state — and without this, two copies
+    /// reaching the same points would be coupled by μ, a term that does not exist at test time
+    /// (one start state).
+    pub fn independent_layers(mut self, layers: Vec<usize>) -> Self {
+        self.independent = layers;
         self
     }
 
@@ -614,6 +627,9 @@ pub struct AlMrf {
     layout: Option<GeneralLayout>,
     w: Vec<f64>,
     report: LearnReport,
+    /// [`AlMrfParams::independent_layers`].
+    #[serde(default)]
+    independent: Vec<usize>,
 }
 
 impl AlMrf {
@@ -698,6 +714,7 @@ impl AlMrf {
             layout,
             w: vec![0.0; n_params],
             report: LearnReport::default(),
+            independent: params.params.independent.clone(),
         };
         let l2 = model.l2_vector(params);
 
@@ -835,6 +852,7 @@ impl AlMrf {
             layout: None,
             w,
             report: LearnReport::default(),
+            independent: params.params.independent.clone(),
         })
     }
 
@@ -1185,7 +1203,12 @@ impl AlMrf {
         let layer = mdp.layer(t);
         let n_t = layer.num_states();
         let offs = layer.label_offsets();
-        let with_mu = self.lambda_on && self.future && t + 1 < mdp.horizon() && next_pi.is_some();
+        // μ = γλξ: no μ term where the MDP does not discount the future in (γ = 0).
+        let with_mu = self.lambda_on
+            && self.future
+            && mdp.gamma() > 0.0
+            && t + 1 < mdp.horizon()
+            && next_pi.is_some();
         let mut b = StepMrfBuilder::new(index.n_params(), fd);
         let mut local = vec![u32::MAX; n_t];
         for &s in nodes {
@@ -1227,6 +1250,9 @@ impl AlMrf {
                     b.add_unary_term(local[s], p, values);
                 }
             }
+        }
+        if self.independent.contains(&t) {
+            return b.build();
         }
         // Merge the graph edges and the μ pairs (both lexicographic).
         let (mut gi, mut mi) = (0, 0);

@@ -45,8 +45,8 @@ const MAX_RESTARTS: usize = 5;
 /// Parameters of [`fit`], unchecked; [`FitParams::check`] validates them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FitParams {
-    /// Most L-BFGS iterations (≥ 1; default 2,000: a cap, not a budget — the grasp fit converges
-    /// in about 1,000 iterations, 3 s).
+    /// Most L-BFGS iterations (≥ 1; default 2,000: a cap, not a budget — the default grasp
+    /// fit of `mfp grasp` converges in fewer, see its `metrics.json`).
     pub max_iterations: u64,
     /// Converged when `‖∇J(w)‖₂ ≤ gradient_tolerance · max(1, |J(w)|)` (> 0, finite; default
     /// `1e-6`). Relative to the objective's scale, so that rescaling all problem weights
@@ -383,9 +383,10 @@ pub fn fit(
         let progress = start_j > j || norm < start_norm;
         let (restart, text) = match &reason {
             // The gradient test passed at the run's (larger) J: go on at the new scale.
-            Some(TerminationReason::SolverConverged) if norm <= tol_grad => {
-                (true, "restarts exhausted".to_string())
-            }
+            Some(TerminationReason::SolverConverged) if norm <= tol_grad => (
+                true,
+                "argmin's gradient test passed at a larger scale of J".to_string(),
+            ),
             Some(TerminationReason::SolverConverged) => (
                 false,
                 "no further progress (cost change below tolerance)".to_string(),
@@ -397,8 +398,26 @@ pub fn fit(
             Some(r) => (false, r.text().to_string()),
             None => (false, "not terminated".to_string()),
         };
-        if !restart || !progress || restarts == MAX_RESTARTS {
+        if !restart {
             return done(w, j, iterations, norm, &text);
+        }
+        if !progress {
+            return done(
+                w,
+                j,
+                iterations,
+                norm,
+                &format!("{text}; no progress since the last restart"),
+            );
+        }
+        if restarts == MAX_RESTARTS {
+            return done(
+                w,
+                j,
+                iterations,
+                norm,
+                &format!("{text}; restarts exhausted"),
+            );
         }
         restarts += 1;
     }

@@ -13,7 +13,11 @@
 //!   is the number of demonstrations drawn on the view, one start state per demonstration, so
 //!   that the expert's `t = 0` choice of each demonstration is one labelled node (the start
 //!   states are copies: the same actions, the same successors); `k = 1` at test time. The
-//!   initial distribution is uniform over them. No graph (no edges).
+//!   initial distribution is uniform over them. No graph (no edges). The copies are independent
+//!   draws of one state, so AL-MRF learns with `independent_layers([0])`: their step MRF has
+//!   no pairwise terms (Eq. 3's μ term would otherwise couple two copies that reach
+//!   neighbouring points, a coupling that does not exist with the one start state of a test
+//!   view), and each copy's likelihood is an exact softmax over the points.
 //! * **t = 1**: the `P` points, each with `O + 1` actions — orientation `o` (successor: the
 //!   pair `(p, o)` of layer 2), then restart. Features `[φ₁(p), 0]` for an orientation, 0 for
 //!   restart. Graph: the point k-NN graph ([`GraspMdp::point_graph`]).
@@ -493,7 +497,8 @@ impl GraspMethod {
     /// [`AlMrfParams::amn`]'s, its training is [`crate::learn_amn_max_margin`]).
     pub fn almrf_params(self) -> Option<AlMrfParams> {
         match self {
-            GraspMethod::AlMrf => Some(AlMrfParams::al_mrf()),
+            // Layer 0 holds one copy of the start state per demonstration: independent draws.
+            GraspMethod::AlMrf => Some(AlMrfParams::al_mrf().independent_layers(vec![0])),
             GraspMethod::Amn => Some(AlMrfParams::amn()),
             GraspMethod::Logistic => Some(AlMrfParams::logistic()),
             GraspMethod::AlMrfLambda0 => Some(AlMrfParams::no_lambda()),

@@ -487,11 +487,13 @@ fn layer_rewards(mdp: &LayeredMdp, theta: &[f64]) -> Vec<Vec<f64>> {
 
 /// One MDP's share of `N·(f − penalty)` and of its gradient: `n_m ρ·V^0 − θ·μ̂` and
 /// `n_m Σ_t Φᵀ D^t − μ̂` (module docs).
-fn evaluate_one(p: &Prepared<'_>, theta: &[f64]) -> (f64, Vec<f64>) {
+fn evaluate_one(p: &Prepared<'_>, theta: &[f64]) -> Result<(f64, Vec<f64>)> {
     let mdp = p.mdp;
     let d = mdp.dim();
     let rewards = layer_rewards(mdp, theta);
-    let sol = soft_backward_solve(mdp, &rewards);
+    // A finite θ can still give rewards that overflow (an unregularised fit extrapolating far):
+    // soft_backward's error, not a panic.
+    let sol = soft_backward(mdp, &rewards)?;
     let value: f64 = p.start.iter().zip(&sol.v[0]).map(|(r, v)| r * v).sum();
     let cost = p.count * value - theta.iter().zip(&p.counts).map(|(a, b)| a * b).sum::<f64>();
     let visits = visitation_unchecked(mdp, &sol.pi, &p.start, true);
@@ -508,25 +510,22 @@ fn evaluate_one(p: &Prepared<'_>, theta: &[f64]) -> (f64, Vec<f64>) {
         .zip(&p.counts)
         .map(|(e, c)| p.count * e - c)
         .collect();
-    (cost, grad)
-}
-
-/// [`soft_backward`] on rewards known to have the right shape and finite entries.
-fn soft_backward_solve(mdp: &LayeredMdp, rewards: &[Vec<f64>]) -> SoftSolution {
-    match soft_backward(mdp, rewards) {
-        Ok(s) => s,
-        Err(e) => unreachable!("rewards are built from the MDP's own features: {e}"),
-    }
+    Ok((cost, grad))
 }
 
 /// The objective over all prepared data (module docs): `(f(θ), ∇f(θ))`. The MDPs are evaluated
 /// in parallel and their shares summed in order, so the result does not depend on the number
 /// of threads.
-fn evaluate(prepared: &[Prepared<'_>], total: usize, theta: &[f64], l2: f64) -> (f64, Vec<f64>) {
+fn evaluate(
+    prepared: &[Prepared<'_>],
+    total: usize,
+    theta: &[f64],
+    l2: f64,
+) -> Result<(f64, Vec<f64>)> {
     let parts: Vec<(f64, Vec<f64>)> = prepared
         .par_iter()
         .map(|p| evaluate_one(p, theta))
-        .collect();
+        .collect::<Result<_>>()?;
     let n = total as f64;
     let mut cost = 0.0;
     let mut grad = vec![0.0; theta.len()];
@@ -538,7 +537,7 @@ fn evaluate(prepared: &[Prepared<'_>], total: usize, theta: &[f64], l2: f64) -> 
     grad.iter_mut().for_each(|g| *g /= n);
     cost += 0.5 * l2 * theta.iter().map(|x| x * x).sum::<f64>();
     grad.iter_mut().zip(theta).for_each(|(g, &x)| *g += l2 * x);
-    (cost, grad)
+    Ok((cost, grad))
 }
 
 /// The objective `f(θ)` of MaxEnt IRL and its gradient (module docs) on `data`, with the L2
@@ -553,7 +552,7 @@ pub fn maxent_objective(
     }
     let (prepared, total) = prepare(data)?;
     prepared[0].mdp.check_theta(theta)?;
-    Ok(evaluate(&prepared, total, theta, l2))
+    evaluate(&prepared, total, theta, l2)
 }
 
 /// A point with its cost and gradient.
@@ -584,7 +583,8 @@ impl Problem<'_> {
         {
             return Ok((*c, g.clone()));
         }
-        let (c, g) = evaluate(&self.prepared, self.total, theta, self.l2);
+        let (c, g) = evaluate(&self.prepared, self.total, theta, self.l2)
+            .map_err(|e| argmin::core::Error::msg(e.to_string()))?;
         *last = Some((theta.to_vec(), c, g.clone()));
         let mut best = self.best.lock().unwrap_or_else(|e| e.into_inner());
         if c.is_finite() && best.as_ref().is_none_or(|(_, b, _)| c < *b) {
@@ -698,7 +698,7 @@ impl MaxEntIrl {
                 }
             }
         };
-        let (objective, grad) = evaluate(&problem.prepared, problem.total, &theta, params.l2());
+        let (objective, grad) = evaluate(&problem.prepared, problem.total, &theta, params.l2())?;
         Ok(MaxEntIrl {
             theta,
             report: MaxEntReport {

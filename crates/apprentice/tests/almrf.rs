@@ -776,3 +776,88 @@ fn several_mdps_share_one_weight_vector() {
         Err(ApprenticeError::InvalidParameter { .. })
     ));
 }
+
+/// A two-layer MDP whose layer 0 holds `copies` copies of one start state (each can reach every
+/// state of layer 1, a path graph), as the grasp's training MDP does for its demonstrations.
+fn start_copies(copies: usize, n1: usize) -> LayeredMdp {
+    let d = 3;
+    let labels0 = vec![n1 as u32; copies];
+    let succ0: Vec<Vec<(u32, f64)>> = (0..copies)
+        .flat_map(|_| (0..n1).map(|p| vec![(p as u32, 1.0)]))
+        .collect();
+    let l0 = Layer::new(
+        &labels0,
+        d,
+        vec![0.0; copies * n1 * d],
+        succ0,
+        Graph::empty(copies).unwrap(),
+    )
+    .unwrap();
+    let labels1 = vec![2u32; n1];
+    let feats1: Vec<f64> = (0..n1 * 2 * d)
+        .map(|k| ((k * 7919) % 13) as f64 / 13.0 - 0.4)
+        .collect();
+    let edges: Vec<(u32, u32, f64)> = (1..n1 as u32).map(|i| (i - 1, i, 1.0)).collect();
+    let l1 = Layer::new(
+        &labels1,
+        d,
+        feats1,
+        vec![Vec::new(); n1 * 2],
+        Graph::from_edges(n1, &edges).unwrap(),
+    )
+    .unwrap();
+    LayeredMdp::new(d, 0.9, vec![l0, l1], vec![1.0 / copies as f64; copies]).unwrap()
+}
+
+#[test]
+fn independent_start_copies_equal_separate_one_start_views() {
+    let n1 = 5;
+    let expert1: Vec<Option<u32>> = (0..n1).map(|p| Some((p % 2) as u32)).collect();
+    let chosen = [1u32, 2, 4];
+    let copies = start_copies(chosen.len(), n1);
+    let labels = ExpertLabels {
+        labels: vec![chosen.iter().map(|&p| Some(p)).collect(), expert1.clone()],
+    };
+    let base = AlMrfParams::al_mrf()
+        .layers(Some(vec![0]))
+        .likelihood(LikelihoodParams::new());
+    let indep = base.clone().independent_layers(vec![0]).check().unwrap();
+    let coupled = base.check().unwrap();
+    // Without the option the copies are coupled by the μ term (they reach neighbouring states).
+    let m_coupled = AlMrf::learn(&[(&copies, &labels)], &coupled).unwrap();
+    let next = vec![(0..n1).map(|p| (p % 2) as u32).collect::<Vec<u32>>()];
+    let nodes: Vec<u32> = (0..chosen.len() as u32).collect();
+    assert!(
+        m_coupled
+            .step_mrf(&copies, 0, Some(&next), &nodes)
+            .unwrap()
+            .num_edges()
+            > 0
+    );
+    let m_indep = AlMrf::learn(&[(&copies, &labels)], &indep).unwrap();
+    assert_eq!(
+        m_indep
+            .step_mrf(&copies, 0, Some(&next), &nodes)
+            .unwrap()
+            .num_edges(),
+        0
+    );
+    // The same data as three one-start MDPs: the same likelihood, so the same optimum.
+    let single = start_copies(1, n1);
+    let views: Vec<ExpertLabels> = chosen
+        .iter()
+        .map(|&p| ExpertLabels {
+            labels: vec![vec![Some(p)], expert1.clone()],
+        })
+        .collect();
+    let data: Vec<(&LayeredMdp, &ExpertLabels)> = views.iter().map(|l| (&single, l)).collect();
+    let m_sep = AlMrf::learn(&data, &coupled).unwrap();
+    for (a, b) in m_indep.weights().iter().zip(m_sep.weights()) {
+        assert!(
+            (a - b).abs() < 1e-5,
+            "{:?} vs {:?}",
+            m_indep.weights(),
+            m_sep.weights()
+        );
+    }
+}

@@ -2,6 +2,13 @@
 //! general AL-MRF matches the expert's moments `E[K_π]`, `E[T_π K_{π′} T_πᵀ]`, `E[R_π]`
 //! entrywise, and therefore has the expert's minimum regularised RKHS Bellman error
 //! `min_c E[BE_c(π)]`, `BE_c(π) = cᵀ(K_π + γ² T_π K_{π′} T_πᵀ)c − 2cᵀR_π + ρ‖c‖²`.
+//!
+//! What can fail: `BE_c` is linear in the three moments, so once they match, the equal minima
+//! follow algebraically — the tests' content is that maximum likelihood of the general
+//! parametrisation does match every entry (to 1e-6) while the fitted distribution differs from
+//! the expert's (total variation > 0.05), that the minima computed from the two distributions'
+//! own samples agree, and that a distribution that does not match the moments (uniform) has a
+//! clearly different minimum.
 
 use apprentice::{
     AlMrf, AlMrfParams, ExpertLabels, FitParams, Layer, LayeredMdp, LikelihoodParams,
