@@ -12,7 +12,8 @@
 //! p_ij(a, b) = λ K((s_i,a),(s_j,b)) + μ Σ_{s′,s″} T(s_i,a,s′) T(s_j,b,s″) K_{π′}(s′,s″)
 //! ```
 //!
-//! with `K((s,a),(s′,b)) = k(s,s′)[a = b]` (the layer graph's weights, `k(s,s) = 1`) and
+//! with `K((s,a),(s′,b)) = k(s,s′)·κ(a,b)` (the layer graph's weights, `k(s,s) = 1`; κ is Potts
+//! `[a = b]` unless the layer has an action table, [`crate::Layer::with_action_kernel`]) and
 //! `K_{π′}(s′,s″) = K((s′,π′(s′)),(s″,π′(s″)))` on the next layer's graph. The `i = j` part of
 //! the μ term depends on `a_i` alone and is a unary term. `Q_θᵗ(s,a) = θ·Φᵗ(s,a)` with the
 //! feature expectations `Φᵗ` of [`LayeredMdp::feature_expectations`] under `π_{t+1:H}`, so the
@@ -582,11 +583,17 @@ impl MuScratch {
             if pr == 0.0 {
                 continue;
             }
-            self.add(s, pr);
-            let a = next_pi[s as usize];
+            let l2 = mdp.layer(t + 1);
+            let a = next_pi[s as usize] as usize;
+            // K_{π′}(s′, s″) = k(s′, s″)·κ(π′(s′), π′(s″)), k(s′, s′) = 1.
+            let diag = l2.action_similarity(a, a);
+            if diag != 0.0 {
+                self.add(s, pr * diag);
+            }
             for (&s2, &k) in g2.neighbors(s as usize).iter().zip(g2.weights(s as usize)) {
-                if next_pi[s2 as usize] == a && k != 0.0 {
-                    self.add(s2, pr * k);
+                let kk = k * l2.action_similarity(next_pi[s2 as usize] as usize, a);
+                if kk != 0.0 {
+                    self.add(s2, pr * kk);
                 }
             }
         }
@@ -1286,13 +1293,21 @@ impl AlMrf {
             }
             let (li, lj) = (layer.num_labels(i), layer.num_labels(j));
             let mut terms: Vec<(u32, Vec<f64>)> = Vec::with_capacity(2);
-            // λ K((s_i,a),(s_j,b)) = λ k_ij [a = b].
+            // λ K((s_i,a),(s_j,b)) = λ k_ij κ(a, b) (Potts: [a = b]).
             if let Some(k) = k.filter(|&k| k != 0.0)
                 && let Some(p) = index.lambda(t, pair.0, pair.1)
             {
                 let mut tab = vec![0.0; li * lj];
-                for a in 0..li.min(lj) {
-                    tab[a * lj + a] = k;
+                if layer.has_potts_actions() {
+                    for a in 0..li.min(lj) {
+                        tab[a * lj + a] = k;
+                    }
+                } else {
+                    for a in 0..li {
+                        for bb in 0..lj {
+                            tab[a * lj + bb] = k * layer.action_similarity(a, bb);
+                        }
+                    }
                 }
                 terms.push((p, tab));
             }

@@ -10,10 +10,11 @@
 //! layer ends the episode (the grasp's restart and close, the last layer): the value of an ended
 //! episode is 0.
 //!
-//! The kernel over state–action pairs is `K((s_i, a), (s_j, b)) = k(s_i, s_j)·[a = b]` with
-//! `k(s, s) = 1`: the paper's grasp kernels (k-NN over points, and over orientations through the
-//! product graph of the next layer) and the gridworld's 4-neighbour graph, with Potts action
-//! similarity.
+//! The kernel over state–action pairs is `K((s_i, a), (s_j, b)) = k(s_i, s_j)·κ(a, b)` with
+//! `k(s, s) = 1` and, by default, Potts action similarity `κ(a, b) = [a = b]`: the paper's grasp
+//! kernels (k-NN over points, and over orientations through the product graph of the next
+//! layer) and the gridworld's 4-neighbour graph. Both parts are pluggable: `k` is the layer
+//! graph's weights, `κ` any symmetric table ([`Layer::with_action_kernel`]).
 //!
 //! Why layers rather than one [`rl_core::FiniteMdp`]: the grasp MDP's steps have unrelated state
 //! and action sets (one start state with `P + 1` actions, `P` points with `O + 1`, `P·O` pairs
@@ -50,6 +51,8 @@ pub struct Layer {
     succ_prob: Vec<f64>,
     /// The state kernel `k(s_i, s_j)`, `i ≠ j`.
     graph: Graph,
+    /// The action similarity `κ(a, b)` as an `L × L` table (`None`: Potts, `[a = b]`).
+    action_kernel: Option<(usize, Vec<f64>)>,
 }
 
 impl Layer {
@@ -145,7 +148,69 @@ impl Layer {
             succ_state,
             succ_prob,
             graph,
+            action_kernel: None,
         })
+    }
+
+    /// The same layer with the action similarity `κ(a, b) = values[a·L + b]` in place of Potts
+    /// `[a = b]`, so that `K((s_i, a), (s_j, b)) = k(s_i, s_j)·κ(a, b)` (module docs). Every
+    /// state must have the same number `L` of labels; `values` must be `L × L`, finite and
+    /// symmetric (K is a kernel).
+    pub fn with_action_kernel(mut self, values: Vec<f64>) -> Result<Layer> {
+        let counts = self.label_counts();
+        let l = counts.first().copied().unwrap_or(0) as usize;
+        if let Some(s) = counts.iter().position(|&c| c as usize != l) {
+            return Err(ApprenticeError::param(
+                "action kernel",
+                counts[s],
+                format!("state {s}: an action table needs every state to have {l} labels"),
+            ));
+        }
+        if values.len() != l * l {
+            return Err(ApprenticeError::len(
+                "action kernel entries (L × L)",
+                l * l,
+                values.len(),
+            ));
+        }
+        if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+            return Err(ApprenticeError::NonFinite {
+                what: "action kernel entry",
+                at: format!("({}, {})", k / l, k % l),
+                value: values[k],
+            });
+        }
+        for a in 0..l {
+            for b in 0..a {
+                if values[a * l + b] != values[b * l + a] {
+                    return Err(ApprenticeError::param(
+                        "action kernel",
+                        format!(
+                            "κ({a}, {b}) = {} ≠ κ({b}, {a}) = {}",
+                            values[a * l + b],
+                            values[b * l + a]
+                        ),
+                        "must be symmetric",
+                    ));
+                }
+            }
+        }
+        self.action_kernel = Some((l, values));
+        Ok(self)
+    }
+
+    /// The action similarity `κ(a, b)` (Potts `[a = b]` unless
+    /// [`Layer::with_action_kernel`] set a table).
+    pub fn action_similarity(&self, a: usize, b: usize) -> f64 {
+        match &self.action_kernel {
+            Some((l, v)) => v[a * l + b],
+            None => f64::from(u8::from(a == b)),
+        }
+    }
+
+    /// Whether the action similarity is Potts (`[a = b]`).
+    pub fn has_potts_actions(&self) -> bool {
+        self.action_kernel.is_none()
     }
 
     /// Number of states.

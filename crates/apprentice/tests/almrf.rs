@@ -861,3 +861,158 @@ fn independent_start_copies_equal_separate_one_start_views() {
         );
     }
 }
+
+/// A two-layer MDP with `n` states of `l` labels per layer, random features, 1–2 successors
+/// per row, random state graphs, and a random symmetric action table on both layers.
+fn kernel_mdp(rng: &mut ChaCha8Rng, n: usize, l: usize, d: usize) -> (LayeredMdp, Vec<f64>) {
+    let mut kappa = vec![0.0; l * l];
+    for a in 0..l {
+        kappa[a * l + a] = 1.0;
+        for b in 0..a {
+            let v = rng.random::<f64>() * 0.8 - 0.2;
+            kappa[a * l + b] = v;
+            kappa[b * l + a] = v;
+        }
+    }
+    let mut layers = Vec::new();
+    for t in 0..2 {
+        let labels = vec![l as u32; n];
+        let features: Vec<f64> = (0..n * l * d).map(|_| rng.random::<f64>() - 0.5).collect();
+        let successors: Vec<Vec<(u32, f64)>> = (0..n * l)
+            .map(|_| {
+                if t == 1 {
+                    return Vec::new();
+                }
+                let a = rng.random_range(0..n as u32);
+                let b = rng.random_range(0..n as u32);
+                if a == b {
+                    vec![(a, 1.0)]
+                } else {
+                    vec![(a, 0.6), (b, 0.4)]
+                }
+            })
+            .collect();
+        let mut edges = Vec::new();
+        for i in 0..n as u32 {
+            for j in i + 1..n as u32 {
+                if rng.random::<f64>() < 0.5 {
+                    edges.push((i, j, 0.3 + 0.7 * rng.random::<f64>()));
+                }
+            }
+        }
+        let graph = Graph::from_edges(n, &edges).unwrap();
+        layers.push(
+            Layer::new(&labels, d, features, successors, graph)
+                .unwrap()
+                .with_action_kernel(kappa.clone())
+                .unwrap(),
+        );
+    }
+    (
+        LayeredMdp::new(d, 0.8, layers, vec![1.0 / n as f64; n]).unwrap(),
+        kappa,
+    )
+}
+
+#[test]
+fn a_pluggable_action_kernel_enters_both_terms_of_eq3() {
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let (n, l, d) = (3, 3, 2);
+    let (mdp, kappa) = kernel_mdp(&mut rng, n, l, d);
+    let next: Vec<u32> = (0..n).map(|_| rng.random_range(0..l as u32)).collect();
+    let theta: Vec<f64> = (0..d).map(|_| rng.random::<f64>() - 0.5).collect();
+    let (lambda, mu) = (0.7, -0.4);
+    let mut w = theta.clone();
+    w.extend([lambda, mu]);
+    let params = AlMrfParams::al_mrf().check().unwrap();
+    let model = AlMrf::from_weights(d, &params, w.clone()).unwrap();
+    let nodes: Vec<u32> = (0..n as u32).collect();
+    let step = model
+        .step_mrf(&mdp, 0, Some(&[next.clone()]), &nodes)
+        .unwrap();
+    let (l0, l1) = (mdp.layer(0), mdp.layer(1));
+    let k = |layer: &Layer, i: usize, j: usize| -> f64 {
+        if i == j {
+            1.0
+        } else {
+            layer.graph().weight(i, j).unwrap_or(0.0)
+        }
+    };
+    // K_{π′}(s′, s″) on layer 1, straight from the definition.
+    let kp =
+        |s1: usize, s2: usize| k(l1, s1, s2) * kappa[next[s1] as usize * l + next[s2] as usize];
+    let tkt = |i: usize, a: usize, j: usize, b: usize| -> f64 {
+        let (ti, pi) = l0.successors(l0.row(i, a));
+        let (tj, pj) = l0.successors(l0.row(j, b));
+        let mut v = 0.0;
+        for (&s1, &p1) in ti.iter().zip(pi) {
+            for (&s2, &p2) in tj.iter().zip(pj) {
+                v += p1 * p2 * kp(s1 as usize, s2 as usize);
+            }
+        }
+        v
+    };
+    let phi0 = mdp
+        .feature_expectations(&[vec![0; n], next.clone()])
+        .unwrap();
+    let mut x = vec![0u32; n];
+    for code in 0..l.pow(n as u32) {
+        let mut c = code;
+        for xi in x.iter_mut() {
+            *xi = (c % l) as u32;
+            c /= l;
+        }
+        let mut want = 0.0;
+        for i in 0..n {
+            let a = x[i] as usize;
+            let r = l0.row(i, a);
+            want += (0..d).map(|q| theta[q] * phi0[0][r * d + q]).sum::<f64>();
+            want += mu * tkt(i, a, i, a);
+            for j in i + 1..n {
+                let b = x[j] as usize;
+                want += lambda * k(l0, i, j) * kappa[a * l + b] + mu * tkt(i, a, j, b);
+            }
+        }
+        let got = step.score(&w, &x);
+        assert!(
+            (got - want).abs() < 1e-10,
+            "labelling {x:?}: {got} vs {want}"
+        );
+    }
+}
+
+#[test]
+fn action_kernel_errors_are_typed() {
+    let l0 = Layer::new(
+        &[2, 3],
+        1,
+        vec![0.0; 5],
+        vec![Vec::new(); 5],
+        Graph::empty(2).unwrap(),
+    )
+    .unwrap();
+    assert!(matches!(
+        l0.clone().with_action_kernel(vec![1.0; 4]),
+        Err(ApprenticeError::InvalidParameter { .. })
+    ));
+    let l1 = Layer::new(
+        &[2, 2],
+        1,
+        vec![0.0; 4],
+        vec![Vec::new(); 4],
+        Graph::empty(2).unwrap(),
+    )
+    .unwrap();
+    assert!(matches!(
+        l1.clone().with_action_kernel(vec![1.0; 3]),
+        Err(ApprenticeError::LengthMismatch { .. })
+    ));
+    assert!(matches!(
+        l1.clone().with_action_kernel(vec![1.0, 0.2, 0.3, 1.0]),
+        Err(ApprenticeError::InvalidParameter { .. })
+    ));
+    assert!(matches!(
+        l1.with_action_kernel(vec![1.0, f64::NAN, f64::NAN, 1.0]),
+        Err(ApprenticeError::NonFinite { .. })
+    ));
+}
