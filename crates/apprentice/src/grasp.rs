@@ -20,7 +20,10 @@
 //!   view), and each copy's likelihood is an exact softmax over the points.
 //! * **t = 1**: the `P` points, each with `O + 1` actions — orientation `o` (successor: the
 //!   pair `(p, o)` of layer 2), then restart. Features `[φ₁(p), 0]` for an orientation, 0 for
-//!   restart. Graph: the point k-NN graph ([`GraspMdp::point_graph`]).
+//!   restart. Graph: the point k-NN graph ([`GraspMdp::point_graph`]). Action similarity: the
+//!   orientation kernel (the angular 2-NN graph of [`GraspMdp::orientation_graph`], weight 1
+//!   between neighbouring orientations, 1 on the diagonal), restart similar to restart only;
+//!   so `K((p, o), (p′, o′)) = k(p, p′)·κ(o, o′)`, the product of the paper's two kernels.
 //! * **t = 2**: the `P·O` pairs, state `p·O + o`, each with 2 actions — close ([`CLOSE`]),
 //!   restart ([`RESTART_AT_POSE`]); no successors. Features `[0, φ₂(p, o)]` for close, 0 for
 //!   restart; closing at a pair whose approach found no pose pays nothing, so its features are
@@ -131,7 +134,20 @@ pub fn grasp_mdp(mdp: &GraspMdp, starts: usize) -> Result<LayeredMdp> {
         }
         succ1.push(Vec::new());
     }
-    let layer1 = Layer::new(&labels1, d, feat1, succ1, mdp.point_graph().clone())?;
+    // The action similarity at t = 1 is the orientation kernel (DESIGN.md §5: k-NN, k = 2,
+    // angular, the graph of `GraspMdp::orientation_graph`), restart similar to restart only.
+    let og = mdp.orientation_graph();
+    let l1 = no + 1;
+    let mut kappa = vec![0.0; l1 * l1];
+    for o in 0..no {
+        kappa[o * l1 + o] = 1.0;
+        for (&o2, &k) in og.neighbors(o).iter().zip(og.weights(o)) {
+            kappa[o * l1 + o2 as usize] = k;
+        }
+    }
+    kappa[no * l1 + no] = 1.0;
+    let layer1 = Layer::new(&labels1, d, feat1, succ1, mdp.point_graph().clone())?
+        .with_action_kernel(kappa)?;
     // Layer 2: pairs; close pays φ₂(p, o) in the last R2_DIM entries where a pose exists.
     let labels2 = vec![2u32; np * no];
     let mut feat2 = vec![0.0; np * no * 2 * d];
