@@ -78,7 +78,7 @@
 //!   induction;
 //! - [`grasp`]: the grasp MDP of paper §5.2 as a [`LayeredMdp`], the classifiers' rules and
 //!   [`GraspModel`], one learner per method of the grasp experiment;
-//! - [`error`]: [`ApprenticeError`].
+//! - [`error`]: the error type, [`ApprenticeError`].
 
 pub mod almrf;
 pub mod error;

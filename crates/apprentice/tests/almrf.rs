@@ -928,7 +928,7 @@ fn a_pluggable_action_kernel_enters_both_terms_of_eq3() {
     let model = AlMrf::from_weights(d, &params, w.clone()).unwrap();
     let nodes: Vec<u32> = (0..n as u32).collect();
     let step = model
-        .step_mrf(&mdp, 0, Some(&[next.clone()]), &nodes)
+        .step_mrf(&mdp, 0, Some(std::slice::from_ref(&next)), &nodes)
         .unwrap();
     let (l0, l1) = (mdp.layer(0), mdp.layer(1));
     let k = |layer: &Layer, i: usize, j: usize| -> f64 {

@@ -15,8 +15,11 @@ pub struct RawModel {
     pub features: Vec<Vec<f64>>,
     pub theta: Vec<u32>,
     pub uterms: Vec<(u32, u32, Vec<f64>)>,
-    pub edges: Vec<(u32, u32, Vec<(u32, Vec<f64>)>)>,
+    pub edges: Vec<RawEdge>,
 }
+
+/// An edge of a [`RawModel`]: its nodes and its `(parameter, table)` terms.
+pub type RawEdge = (u32, u32, Vec<(u32, Vec<f64>)>);
 
 /// Shape of a random model.
 #[derive(Debug, Clone, Copy)]
