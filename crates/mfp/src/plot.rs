@@ -236,21 +236,69 @@ impl Axis {
     }
 }
 
-/// Where everything goes, in pixels, for a picture of a given size and character cell.
+/// The part of the layout that both chart types share: the plot area, the vertical axis and
+/// the text metrics. The left margin holds the rotated y label and the widest tick label, the
+/// right one the legend (swatch, gap, longest name; at most a third of the width), the top
+/// one the title, and the bottom one `bottom_lines` lines of text for what the chart writes
+/// under its horizontal axis.
 #[derive(Debug, Clone, PartialEq)]
-struct Layout {
-    width: f64,
+struct Frame {
     height: f64,
     /// Plot area: left, right, top, bottom.
     x0: f64,
     x1: f64,
     y0: f64,
     y1: f64,
-    x: Axis,
     y: Axis,
     /// Character advance and line height of the text.
     char_w: f64,
     line_h: f64,
+}
+
+impl Frame {
+    fn new<'a>(
+        legend: impl Iterator<Item = &'a str>,
+        y: Axis,
+        (width, height): (u32, u32),
+        (char_w, line_h): (f64, f64),
+        bottom_lines: f64,
+    ) -> Frame {
+        let (width, height) = (f64::from(width), f64::from(height));
+        let longest = legend.map(|name| name.chars().count()).max().unwrap_or(0) as f64;
+        let tick_chars = y
+            .ticks
+            .iter()
+            .map(|&t| y.label(t).chars().count())
+            .max()
+            .unwrap_or(1) as f64;
+        let legend_w = (3.0 * char_w + 8.0 + longest * char_w + 16.0).min(width / 3.0);
+        Frame {
+            height,
+            x0: 2.0 * line_h + tick_chars * char_w + 8.0,
+            x1: width - legend_w - 8.0,
+            y0: 2.2 * line_h,
+            y1: height - bottom_lines * line_h,
+            y,
+            char_w,
+            line_h,
+        }
+    }
+
+    fn py(&self, y: f64) -> f64 {
+        self.y1 - (y - self.y.lo) / (self.y.hi - self.y.lo) * (self.y1 - self.y0)
+    }
+
+    /// Top-left corner of legend entry `k` (swatch, then text).
+    fn legend_at(&self, k: usize) -> (f64, f64) {
+        (self.x1 + 16.0, self.y0 + 4.0 + k as f64 * 1.5 * self.line_h)
+    }
+}
+
+/// Where everything goes, in pixels, for a picture of a given size and character cell.
+#[derive(Debug, Clone, PartialEq)]
+struct Layout {
+    frame: Frame,
+    x: Axis,
 }
 
 impl Layout {
@@ -273,60 +321,275 @@ impl Layout {
         // drawn on the frame.
         let pad = 0.02 * (yhi - ylo);
         let (x, y) = (Axis::nice(xlo, xhi), Axis::nice(ylo - pad, yhi + pad));
-        let (width, height) = (f64::from(width), f64::from(height));
-        let longest = chart
-            .series
-            .iter()
-            .map(|s| s.name.chars().count())
-            .max()
-            .unwrap_or(0) as f64;
-        let tick_chars = y
-            .ticks
-            .iter()
-            .map(|&t| y.label(t).chars().count())
-            .max()
-            .unwrap_or(1) as f64;
-        let legend_w = (3.0 * char_w + 8.0 + longest * char_w + 16.0).min(width / 3.0);
-        Layout {
-            width,
-            height,
-            x0: 2.0 * line_h + tick_chars * char_w + 8.0,
-            x1: width - legend_w - 8.0,
-            y0: 2.2 * line_h,
-            y1: height - 3.4 * line_h,
-            x,
-            y,
-            char_w,
-            line_h,
-        }
+        let names = chart.series.iter().map(|s| s.name.as_str());
+        // Three lines under the plot: tick labels and the axis label.
+        let frame = Frame::new(names, y, (width, height), (char_w, line_h), 3.4);
+        Layout { frame, x }
     }
 
     fn px(&self, x: f64) -> f64 {
-        self.x0 + (x - self.x.lo) / (self.x.hi - self.x.lo) * (self.x1 - self.x0)
-    }
-
-    fn py(&self, y: f64) -> f64 {
-        self.y1 - (y - self.y.lo) / (self.y.hi - self.y.lo) * (self.y1 - self.y0)
+        let f = &self.frame;
+        f.x0 + (x - self.x.lo) / (self.x.hi - self.x.lo) * (f.x1 - f.x0)
     }
 
     /// The band of a series as a closed polygon: the upper edge forwards, the lower backwards.
     fn band(&self, s: &Series) -> Vec<(f64, f64)> {
-        let upper = (0..s.x.len()).map(|i| (self.px(s.x[i]), self.py(s.mean[i] + s.stderr[i])));
+        let f = &self.frame;
+        let upper = (0..s.x.len()).map(|i| (self.px(s.x[i]), f.py(s.mean[i] + s.stderr[i])));
         let lower = (0..s.x.len())
             .rev()
-            .map(|i| (self.px(s.x[i]), self.py(s.mean[i] - s.stderr[i])));
+            .map(|i| (self.px(s.x[i]), f.py(s.mean[i] - s.stderr[i])));
         upper.chain(lower).collect()
     }
 
     fn line(&self, s: &Series) -> Vec<(f64, f64)> {
         (0..s.x.len())
-            .map(|i| (self.px(s.x[i]), self.py(s.mean[i])))
+            .map(|i| (self.px(s.x[i]), self.frame.py(s.mean[i])))
             .collect()
     }
+}
 
-    /// Top-left corner of legend entry `k` (swatch line, then text).
-    fn legend_at(&self, k: usize) -> (f64, f64) {
-        (self.x1 + 16.0, self.y0 + 4.0 + k as f64 * 1.5 * self.line_h)
+/// Text metrics and stroke widths of a PNG of a given height: the 5 × 7 font in a 6 × 10
+/// cell, doubled from 600 px on.
+struct Raster {
+    scale: u32,
+    char_w: f64,
+    line_h: f64,
+    glyph_h: f64,
+    tick: f64,
+    line_w: f64,
+}
+
+impl Raster {
+    fn for_height(height: u32) -> Raster {
+        let scale = if height >= 600 { 2 } else { 1 };
+        Raster {
+            scale,
+            char_w: f64::from(6 * scale),
+            line_h: f64::from(10 * scale),
+            glyph_h: f64::from(7 * scale),
+            tick: 5.0 * f64::from(scale),
+            line_w: f64::from(scale),
+        }
+    }
+
+    fn text_w(&self, text: &str) -> f64 {
+        text.chars().count() as f64 * self.char_w
+    }
+}
+
+/// The SVG prologue: the document, a white background and the title centred over the plot.
+fn svg_open(o: &mut String, f: &Frame, (width, height): (u32, u32), title: &str) {
+    // Writing into a String cannot fail.
+    let _ = writeln!(
+        o,
+        r#"<?xml version="1.0" encoding="UTF-8"?>
+<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="12">
+<rect x="0" y="0" width="{width}" height="{height}" fill="white"/>
+<text x="{:.1}" y="{:.1}" font-size="15" text-anchor="middle">{}</text>"#,
+        0.5 * (f.x0 + f.x1),
+        1.3 * f.line_h,
+        escape(title)
+    );
+}
+
+/// The grid group: vertical lines at the pixel abscissae `xs`, horizontal ones at the y ticks.
+fn svg_grid(o: &mut String, f: &Frame, xs: &[f64]) {
+    o.push_str("<g class=\"grid\" stroke=\"#e0e0e0\" stroke-width=\"1\">\n");
+    for &x in xs {
+        let _ = writeln!(
+            o,
+            r#"<line x1="{x:.2}" y1="{:.2}" x2="{x:.2}" y2="{:.2}"/>"#,
+            f.y0, f.y1
+        );
+    }
+    for &t in &f.y.ticks {
+        let y = f.py(t);
+        let _ = writeln!(
+            o,
+            r#"<line x1="{:.2}" y1="{y:.2}" x2="{:.2}" y2="{y:.2}"/>"#,
+            f.x0, f.x1
+        );
+    }
+}
+
+/// Closes the chart's own group, then the axes group: the bottom and left axis lines, tick
+/// marks at the pixel abscissae `xs` and at the y ticks; opens the labels group.
+fn svg_axes(o: &mut String, f: &Frame, xs: &[f64]) {
+    o.push_str("</g>\n<g class=\"axes\" stroke=\"black\" stroke-width=\"1\">\n");
+    let _ = writeln!(
+        o,
+        r#"<line x1="{0:.2}" y1="{1:.2}" x2="{2:.2}" y2="{1:.2}"/>
+<line x1="{0:.2}" y1="{1:.2}" x2="{0:.2}" y2="{3:.2}"/>"#,
+        f.x0, f.y1, f.x1, f.y0
+    );
+    for &x in xs {
+        let _ = writeln!(
+            o,
+            r#"<line x1="{x:.2}" y1="{:.2}" x2="{x:.2}" y2="{:.2}"/>"#,
+            f.y1,
+            f.y1 + 5.0
+        );
+    }
+    for &t in &f.y.ticks {
+        let y = f.py(t);
+        let _ = writeln!(
+            o,
+            r#"<line x1="{:.2}" y1="{y:.2}" x2="{:.2}" y2="{y:.2}"/>"#,
+            f.x0 - 5.0,
+            f.x0
+        );
+    }
+    o.push_str("</g>\n<g class=\"labels\">\n");
+}
+
+/// The y tick labels and both axis labels (the vertical one rotated), closing the labels group.
+fn svg_axis_labels(o: &mut String, f: &Frame, x_label: &str, y_label: &str) {
+    for &t in &f.y.ticks {
+        let _ = writeln!(
+            o,
+            r#"<text x="{:.2}" y="{:.2}" text-anchor="end">{}</text>"#,
+            f.x0 - 8.0,
+            f.py(t) + 4.0,
+            f.y.label(t)
+        );
+    }
+    let _ = writeln!(
+        o,
+        r#"<text x="{:.2}" y="{:.2}" text-anchor="middle">{}</text>
+<text x="{:.2}" y="{:.2}" text-anchor="middle" transform="rotate(-90 {:.2} {:.2})">{}</text>"#,
+        0.5 * (f.x0 + f.x1),
+        f.height - 0.8 * f.line_h,
+        escape(x_label),
+        f.line_h,
+        0.5 * (f.y0 + f.y1),
+        f.line_h,
+        0.5 * (f.y0 + f.y1),
+        escape(y_label)
+    );
+    o.push_str("</g>\n");
+}
+
+/// The legend group and the end of the document: per entry the chart's swatch (an SVG element
+/// from `swatch(k, (x, y))`, the entry's top-left corner), then its name.
+fn svg_legend<'a>(
+    o: &mut String,
+    f: &Frame,
+    names: impl Iterator<Item = &'a str>,
+    swatch: impl Fn(usize, (f64, f64)) -> String,
+) {
+    o.push_str("<g class=\"legend\">\n");
+    for (k, name) in names.enumerate() {
+        let (x, y) = f.legend_at(k);
+        let _ = writeln!(
+            o,
+            r#"{}
+<text x="{:.2}" y="{:.2}">{}</text>"#,
+            swatch(k, (x, y)),
+            x + 3.0 * f.char_w + 6.0,
+            y + 0.5 * f.line_h + 4.0,
+            escape(name)
+        );
+    }
+    o.push_str("</g>\n</svg>\n");
+}
+
+/// The PNG grid: vertical lines at the pixel abscissae `xs`, horizontal ones at the y ticks.
+fn png_grid(c: &mut Canvas, f: &Frame, r: &Raster, xs: &[f64]) {
+    let grey = Rgb([0xe0, 0xe0, 0xe0]);
+    for &x in xs {
+        c.stroke(&[(x, f.y0), (x, f.y1)], r.line_w, grey, false);
+    }
+    for &t in &f.y.ticks {
+        let y = f.py(t);
+        c.stroke(&[(f.x0, y), (f.x1, y)], r.line_w, grey, false);
+    }
+}
+
+/// The PNG axes: the left and bottom lines, tick marks with centred labels under the pixel
+/// abscissae of `x_ticks`, and the y ticks with right-aligned labels.
+fn png_axes(c: &mut Canvas, f: &Frame, r: &Raster, x_ticks: &[(f64, String)]) {
+    c.stroke(
+        &[(f.x0, f.y0), (f.x0, f.y1), (f.x1, f.y1)],
+        r.line_w,
+        Rgb::BLACK,
+        false,
+    );
+    for (x, text) in x_ticks {
+        let x = *x;
+        c.stroke(
+            &[(x, f.y1), (x, f.y1 + r.tick)],
+            r.line_w,
+            Rgb::BLACK,
+            false,
+        );
+        let w = r.text_w(text);
+        c.text(text, x - 0.5 * w, f.y1 + r.tick + 4.0, r.scale, Rgb::BLACK);
+    }
+    for &t in &f.y.ticks {
+        let y = f.py(t);
+        c.stroke(
+            &[(f.x0 - r.tick, y), (f.x0, y)],
+            r.line_w,
+            Rgb::BLACK,
+            false,
+        );
+        let text = f.y.label(t);
+        c.text(
+            &text,
+            f.x0 - r.tick - 4.0 - r.text_w(&text),
+            y - 0.5 * r.glyph_h,
+            r.scale,
+            Rgb::BLACK,
+        );
+    }
+}
+
+/// The PNG title and axis labels, centred on the plot (the vertical one written upwards).
+fn png_titles(c: &mut Canvas, f: &Frame, r: &Raster, [title, x_label, y_label]: [&str; 3]) {
+    c.text(
+        title,
+        0.5 * (f.x0 + f.x1 - r.text_w(title)),
+        0.6 * f.line_h,
+        r.scale,
+        Rgb::BLACK,
+    );
+    c.text(
+        x_label,
+        0.5 * (f.x0 + f.x1 - r.text_w(x_label)),
+        f.height - 1.5 * f.line_h,
+        r.scale,
+        Rgb::BLACK,
+    );
+    c.text_up(
+        y_label,
+        0.4 * f.line_h,
+        0.5 * (f.y0 + f.y1 + r.text_w(y_label)),
+        r.scale,
+        Rgb::BLACK,
+    );
+}
+
+/// The PNG legend: per entry the chart's swatch (drawn by `swatch(canvas, k, (x, y))` at the
+/// entry's top-left corner), then its name.
+fn png_legend<'a>(
+    c: &mut Canvas,
+    f: &Frame,
+    r: &Raster,
+    names: impl Iterator<Item = &'a str>,
+    swatch: impl Fn(&mut Canvas, usize, (f64, f64)),
+) {
+    for (k, name) in names.enumerate() {
+        let (x, y) = f.legend_at(k);
+        swatch(c, k, (x, y));
+        let mid = y + 0.5 * f.line_h;
+        c.text(
+            name,
+            x + 4.0 * r.char_w,
+            mid - 0.5 * r.glyph_h,
+            r.scale,
+            Rgb::BLACK,
+        );
     }
 }
 
@@ -384,35 +647,11 @@ impl Chart {
         self.check()?;
         check_size(width, height)?;
         let l = Layout::new(self, width, height, 7.0, 14.0);
+        let f = &l.frame;
+        let xs: Vec<f64> = l.x.ticks.iter().map(|&t| l.px(t)).collect();
         let mut o = String::new();
-        // Writing into a String cannot fail.
-        let _ = writeln!(
-            o,
-            r#"<?xml version="1.0" encoding="UTF-8"?>
-<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="12">
-<rect x="0" y="0" width="{width}" height="{height}" fill="white"/>
-<text x="{:.1}" y="{:.1}" font-size="15" text-anchor="middle">{}</text>"#,
-            0.5 * (l.x0 + l.x1),
-            1.3 * l.line_h,
-            escape(&self.title)
-        );
-        o.push_str("<g class=\"grid\" stroke=\"#e0e0e0\" stroke-width=\"1\">\n");
-        for &t in &l.x.ticks {
-            let x = l.px(t);
-            let _ = writeln!(
-                o,
-                r#"<line x1="{x:.2}" y1="{:.2}" x2="{x:.2}" y2="{:.2}"/>"#,
-                l.y0, l.y1
-            );
-        }
-        for &t in &l.y.ticks {
-            let y = l.py(t);
-            let _ = writeln!(
-                o,
-                r#"<line x1="{:.2}" y1="{y:.2}" x2="{:.2}" y2="{y:.2}"/>"#,
-                l.x0, l.x1
-            );
-        }
+        svg_open(&mut o, f, (width, height), &self.title);
+        svg_grid(&mut o, f, &xs);
         o.push_str("</g>\n<g class=\"bands\" stroke=\"none\" fill-opacity=\"0.2\">\n");
         for (k, s) in self.series.iter().enumerate() {
             let points: Vec<String> = l
@@ -438,93 +677,31 @@ impl Chart {
                 o,
                 r#"<path class="line" stroke="{}"{} d="{d}"><title>{}</title></path>"#,
                 colour.hex(),
-                if dashed {
-                    r#" stroke-dasharray="7 5""#
-                } else {
-                    ""
-                },
+                svg_dash(dashed),
                 escape(&s.name)
             );
         }
-        o.push_str("</g>\n<g class=\"axes\" stroke=\"black\" stroke-width=\"1\">\n");
-        let _ = writeln!(
-            o,
-            r#"<line x1="{0:.2}" y1="{1:.2}" x2="{2:.2}" y2="{1:.2}"/>
-<line x1="{0:.2}" y1="{1:.2}" x2="{0:.2}" y2="{3:.2}"/>"#,
-            l.x0, l.y1, l.x1, l.y0
-        );
-        for &t in &l.x.ticks {
-            let x = l.px(t);
+        svg_axes(&mut o, f, &xs);
+        for (&t, &x) in l.x.ticks.iter().zip(&xs) {
             let _ = writeln!(
                 o,
-                r#"<line x1="{x:.2}" y1="{:.2}" x2="{x:.2}" y2="{:.2}"/>"#,
-                l.y1,
-                l.y1 + 5.0
-            );
-        }
-        for &t in &l.y.ticks {
-            let y = l.py(t);
-            let _ = writeln!(
-                o,
-                r#"<line x1="{:.2}" y1="{y:.2}" x2="{:.2}" y2="{y:.2}"/>"#,
-                l.x0 - 5.0,
-                l.x0
-            );
-        }
-        o.push_str("</g>\n<g class=\"labels\">\n");
-        for &t in &l.x.ticks {
-            let _ = writeln!(
-                o,
-                r#"<text x="{:.2}" y="{:.2}" text-anchor="middle">{}</text>"#,
-                l.px(t),
-                l.y1 + 5.0 + l.line_h,
+                r#"<text x="{x:.2}" y="{:.2}" text-anchor="middle">{}</text>"#,
+                f.y1 + 5.0 + f.line_h,
                 l.x.label(t)
             );
         }
-        for &t in &l.y.ticks {
-            let _ = writeln!(
-                o,
-                r#"<text x="{:.2}" y="{:.2}" text-anchor="end">{}</text>"#,
-                l.x0 - 8.0,
-                l.py(t) + 4.0,
-                l.y.label(t)
-            );
-        }
-        let _ = writeln!(
-            o,
-            r#"<text x="{:.2}" y="{:.2}" text-anchor="middle">{}</text>
-<text x="{:.2}" y="{:.2}" text-anchor="middle" transform="rotate(-90 {:.2} {:.2})">{}</text>"#,
-            0.5 * (l.x0 + l.x1),
-            l.height - 0.8 * l.line_h,
-            escape(&self.x_label),
-            l.line_h,
-            0.5 * (l.y0 + l.y1),
-            l.line_h,
-            0.5 * (l.y0 + l.y1),
-            escape(&self.y_label)
-        );
-        o.push_str("</g>\n<g class=\"legend\">\n");
-        for (k, s) in self.series.iter().enumerate() {
+        svg_axis_labels(&mut o, f, &self.x_label, &self.y_label);
+        let names = self.series.iter().map(|s| s.name.as_str());
+        svg_legend(&mut o, f, names, |k, (x, y)| {
             let (colour, dashed) = style(k);
-            let (x, y) = l.legend_at(k);
-            let mid = y + 0.5 * l.line_h;
-            let _ = writeln!(
-                o,
-                r#"<line x1="{x:.2}" y1="{mid:.2}" x2="{:.2}" y2="{mid:.2}" stroke="{}" stroke-width="2"{}/>
-<text x="{:.2}" y="{:.2}">{}</text>"#,
-                x + 3.0 * l.char_w,
+            let mid = y + 0.5 * f.line_h;
+            format!(
+                r#"<line x1="{x:.2}" y1="{mid:.2}" x2="{:.2}" y2="{mid:.2}" stroke="{}" stroke-width="2"{}/>"#,
+                x + 3.0 * f.char_w,
                 colour.hex(),
-                if dashed {
-                    r#" stroke-dasharray="7 5""#
-                } else {
-                    ""
-                },
-                x + 3.0 * l.char_w + 6.0,
-                mid + 4.0,
-                escape(&s.name)
-            );
-        }
-        o.push_str("</g>\n</svg>\n");
+                svg_dash(dashed)
+            )
+        });
         Ok(o)
     }
 
@@ -532,89 +709,34 @@ impl Chart {
     pub fn png(&self, width: u32, height: u32) -> Result<Vec<u8>, PlotError> {
         self.check()?;
         check_size(width, height)?;
-        let scale = if height >= 600 { 2 } else { 1 };
-        let cw = f64::from(6 * scale);
-        let l = Layout::new(self, width, height, cw, f64::from(10 * scale));
+        let r = Raster::for_height(height);
+        let l = Layout::new(self, width, height, r.char_w, r.line_h);
+        let f = &l.frame;
         let mut c = Canvas::new(width as usize, height as usize);
-        let grey = Rgb([0xe0, 0xe0, 0xe0]);
-        let line_w = 1.0 * f64::from(scale);
-        for &t in &l.x.ticks {
-            let x = l.px(t);
-            c.stroke(&[(x, l.y0), (x, l.y1)], line_w, grey, false);
-        }
-        for &t in &l.y.ticks {
-            let y = l.py(t);
-            c.stroke(&[(l.x0, y), (l.x1, y)], line_w, grey, false);
-        }
+        let x_ticks: Vec<(f64, String)> =
+            l.x.ticks.iter().map(|&t| (l.px(t), l.x.label(t))).collect();
+        let xs: Vec<f64> = x_ticks.iter().map(|(x, _)| *x).collect();
+        png_grid(&mut c, f, &r, &xs);
         for (k, s) in self.series.iter().enumerate() {
             c.fill_polygon(&l.band(s), style(k).0, 0.2);
         }
         for (k, s) in self.series.iter().enumerate() {
             let (colour, dashed) = style(k);
-            c.stroke(&l.line(s), 2.0 * f64::from(scale), colour, dashed);
+            c.stroke(&l.line(s), 2.0 * f64::from(r.scale), colour, dashed);
         }
-        c.stroke(
-            &[(l.x0, l.y0), (l.x0, l.y1), (l.x1, l.y1)],
-            line_w,
-            Rgb::BLACK,
-            false,
-        );
-        let tick = 5.0 * f64::from(scale);
-        let gh = f64::from(7 * scale);
-        for &t in &l.x.ticks {
-            let x = l.px(t);
-            c.stroke(&[(x, l.y1), (x, l.y1 + tick)], line_w, Rgb::BLACK, false);
-            let text = l.x.label(t);
-            let w = text.chars().count() as f64 * cw;
-            c.text(&text, x - 0.5 * w, l.y1 + tick + 4.0, scale, Rgb::BLACK);
-        }
-        for &t in &l.y.ticks {
-            let y = l.py(t);
-            c.stroke(&[(l.x0 - tick, y), (l.x0, y)], line_w, Rgb::BLACK, false);
-            let text = l.y.label(t);
-            let w = text.chars().count() as f64 * cw;
-            c.text(
-                &text,
-                l.x0 - tick - 4.0 - w,
-                y - 0.5 * gh,
-                scale,
-                Rgb::BLACK,
-            );
-        }
-        let centred = |text: &str| text.chars().count() as f64 * cw;
-        c.text(
-            &self.title,
-            0.5 * (l.x0 + l.x1 - centred(&self.title)),
-            0.6 * l.line_h,
-            scale,
-            Rgb::BLACK,
-        );
-        c.text(
-            &self.x_label,
-            0.5 * (l.x0 + l.x1 - centred(&self.x_label)),
-            l.height - 1.5 * l.line_h,
-            scale,
-            Rgb::BLACK,
-        );
-        c.text_up(
-            &self.y_label,
-            0.4 * l.line_h,
-            0.5 * (l.y0 + l.y1 + centred(&self.y_label)),
-            scale,
-            Rgb::BLACK,
-        );
-        for (k, s) in self.series.iter().enumerate() {
+        png_axes(&mut c, f, &r, &x_ticks);
+        png_titles(&mut c, f, &r, [&self.title, &self.x_label, &self.y_label]);
+        let names = self.series.iter().map(|s| s.name.as_str());
+        png_legend(&mut c, f, &r, names, |c, k, (x, y)| {
             let (colour, dashed) = style(k);
-            let (x, y) = l.legend_at(k);
-            let mid = y + 0.5 * l.line_h;
+            let mid = y + 0.5 * f.line_h;
             c.stroke(
-                &[(x, mid), (x + 3.0 * cw, mid)],
-                2.0 * f64::from(scale),
+                &[(x, mid), (x + 3.0 * r.char_w, mid)],
+                2.0 * f64::from(r.scale),
                 colour,
                 dashed,
             );
-            c.text(&s.name, x + 4.0 * cw, mid - 0.5 * gh, scale, Rgb::BLACK);
-        }
+        });
         c.to_png()
     }
 
@@ -622,14 +744,7 @@ impl Chart {
     /// atomically; returns their paths.
     pub fn write(&self, dir: &Path, stem: &str) -> Result<[PathBuf; 2], CliError> {
         let svg = self.svg(SVG_SIZE.0, SVG_SIZE.1)?;
-        let png = self.png(PNG_SIZE.0, PNG_SIZE.1)?;
-        let (svg_path, png_path) = (
-            dir.join(format!("{stem}.svg")),
-            dir.join(format!("{stem}.png")),
-        );
-        write_atomic(&svg_path, svg.as_bytes())?;
-        write_atomic(&png_path, &png)?;
-        Ok([svg_path, png_path])
+        write_pair(dir, stem, &svg, &self.png(PNG_SIZE.0, PNG_SIZE.1)?)
     }
 }
 
@@ -678,14 +793,7 @@ type Rect = (f64, f64, f64, f64);
 
 /// Where the bars go, in pixels.
 struct BarLayout {
-    height: f64,
-    x0: f64,
-    x1: f64,
-    y0: f64,
-    y1: f64,
-    y: Axis,
-    char_w: f64,
-    line_h: f64,
+    frame: Frame,
 }
 
 impl BarLayout {
@@ -695,61 +803,34 @@ impl BarLayout {
         // Bars start at 0: an all-zero chart shows 0 to 1 rather than a range around 0.
         let hi = if hi - lo > 0.0 { hi } else { lo + 1.0 };
         let y = Axis::nice(lo, hi);
-        let (width, height) = (f64::from(width), f64::from(height));
-        let longest = chart
-            .groups
-            .iter()
-            .map(|g| g.name.chars().count())
-            .max()
-            .unwrap_or(0) as f64;
-        let tick_chars = y
-            .ticks
-            .iter()
-            .map(|&t| y.label(t).chars().count())
-            .max()
-            .unwrap_or(1) as f64;
-        let legend_w = (3.0 * char_w + 8.0 + longest * char_w + 16.0).min(width / 3.0);
-        BarLayout {
-            height,
-            x0: 2.0 * line_h + tick_chars * char_w + 8.0,
-            x1: width - legend_w - 8.0,
-            y0: 2.2 * line_h,
-            y1: height - 4.6 * line_h,
-            y,
-            char_w,
-            line_h,
-        }
-    }
-
-    fn py(&self, v: f64) -> f64 {
-        self.y1 - (v - self.y.lo) / (self.y.hi - self.y.lo) * (self.y1 - self.y0)
+        let names = chart.groups.iter().map(|g| g.name.as_str());
+        // More room under the plot than a line chart: two alternating rows of category names.
+        let frame = Frame::new(names, y, (width, height), (char_w, line_h), 4.6);
+        BarLayout { frame }
     }
 
     /// The slot of category `c` of `n`: its left edge and width.
     fn slot(&self, c: usize, n: usize) -> (f64, f64) {
-        let w = (self.x1 - self.x0) / n as f64;
-        (self.x0 + c as f64 * w, w)
+        let f = &self.frame;
+        let w = (f.x1 - f.x0) / n as f64;
+        (f.x0 + c as f64 * w, w)
     }
 
     /// The rectangle `(left, top, right, bottom)` of group `g` of `ng` in category `c` of
     /// `nc` at value `v`: the groups share 80 % of the slot, the bar spans 0 to `v`.
     fn bar(&self, c: usize, nc: usize, g: usize, ng: usize, v: f64) -> Rect {
+        let f = &self.frame;
         let (left, w) = self.slot(c, nc);
         let bw = 0.8 * w / ng as f64;
         let x = left + 0.1 * w + g as f64 * bw;
-        let base = self.py(0.0f64.clamp(self.y.lo, self.y.hi));
-        let top = self.py(v);
+        let base = f.py(0.0f64.clamp(f.y.lo, f.y.hi));
+        let top = f.py(v);
         (x, top.min(base), x + bw, top.max(base))
-    }
-
-    /// Top-left corner of legend entry `k`.
-    fn legend_at(&self, k: usize) -> (f64, f64) {
-        (self.x1 + 16.0, self.y0 + 4.0 + k as f64 * 1.5 * self.line_h)
     }
 
     /// Baseline of the label of category `c` (two alternating rows).
     fn label_y(&self, c: usize) -> f64 {
-        self.y1 + 5.0 + (1.0 + (c % 2) as f64) * self.line_h
+        self.frame.y1 + 5.0 + (1.0 + (c % 2) as f64) * self.frame.line_h
     }
 }
 
@@ -833,26 +914,10 @@ impl BarChart {
         self.check()?;
         check_size(width, height)?;
         let l = BarLayout::new(self, width, height, 7.0, 14.0);
+        let f = &l.frame;
         let mut o = String::new();
-        let _ = writeln!(
-            o,
-            r#"<?xml version="1.0" encoding="UTF-8"?>
-<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="12">
-<rect x="0" y="0" width="{width}" height="{height}" fill="white"/>
-<text x="{:.1}" y="{:.1}" font-size="15" text-anchor="middle">{}</text>"#,
-            0.5 * (l.x0 + l.x1),
-            1.3 * l.line_h,
-            escape(&self.title)
-        );
-        o.push_str("<g class=\"grid\" stroke=\"#e0e0e0\" stroke-width=\"1\">\n");
-        for &t in &l.y.ticks {
-            let y = l.py(t);
-            let _ = writeln!(
-                o,
-                r#"<line x1="{:.2}" y1="{y:.2}" x2="{:.2}" y2="{y:.2}"/>"#,
-                l.x0, l.x1
-            );
-        }
+        svg_open(&mut o, f, (width, height), &self.title);
+        svg_grid(&mut o, f, &[]);
         o.push_str("</g>\n<g class=\"bars\" stroke=\"none\">\n");
         for (g, c, (x0, y0, x1, y1), v) in self.bars(&l) {
             let _ = writeln!(
@@ -865,23 +930,7 @@ impl BarChart {
                 escape(&self.categories[c])
             );
         }
-        o.push_str("</g>\n<g class=\"axes\" stroke=\"black\" stroke-width=\"1\">\n");
-        let _ = writeln!(
-            o,
-            r#"<line x1="{0:.2}" y1="{1:.2}" x2="{2:.2}" y2="{1:.2}"/>
-<line x1="{0:.2}" y1="{1:.2}" x2="{0:.2}" y2="{3:.2}"/>"#,
-            l.x0, l.y1, l.x1, l.y0
-        );
-        for &t in &l.y.ticks {
-            let y = l.py(t);
-            let _ = writeln!(
-                o,
-                r#"<line x1="{:.2}" y1="{y:.2}" x2="{:.2}" y2="{y:.2}"/>"#,
-                l.x0 - 5.0,
-                l.x0
-            );
-        }
-        o.push_str("</g>\n<g class=\"labels\">\n");
+        svg_axes(&mut o, f, &[]);
         let nc = self.categories.len();
         for (c, name) in self.categories.iter().enumerate() {
             let (left, w) = l.slot(c, nc);
@@ -893,45 +942,17 @@ impl BarChart {
                 escape(name)
             );
         }
-        for &t in &l.y.ticks {
-            let _ = writeln!(
-                o,
-                r#"<text x="{:.2}" y="{:.2}" text-anchor="end">{}</text>"#,
-                l.x0 - 8.0,
-                l.py(t) + 4.0,
-                l.y.label(t)
-            );
-        }
-        let _ = writeln!(
-            o,
-            r#"<text x="{:.2}" y="{:.2}" text-anchor="middle">{}</text>
-<text x="{:.2}" y="{:.2}" text-anchor="middle" transform="rotate(-90 {:.2} {:.2})">{}</text>"#,
-            0.5 * (l.x0 + l.x1),
-            l.height - 0.8 * l.line_h,
-            escape(&self.x_label),
-            l.line_h,
-            0.5 * (l.y0 + l.y1),
-            l.line_h,
-            0.5 * (l.y0 + l.y1),
-            escape(&self.y_label)
-        );
-        o.push_str("</g>\n<g class=\"legend\">\n");
-        for (k, g) in self.groups.iter().enumerate() {
-            let (x, y) = l.legend_at(k);
-            let _ = writeln!(
-                o,
-                r#"<rect x="{x:.2}" y="{:.2}" width="{:.2}" height="{:.2}" fill="{}"/>
-<text x="{:.2}" y="{:.2}">{}</text>"#,
-                y + 0.15 * l.line_h,
-                3.0 * l.char_w,
-                0.7 * l.line_h,
-                style(k).0.hex(),
-                x + 3.0 * l.char_w + 6.0,
-                y + 0.5 * l.line_h + 4.0,
-                escape(&g.name)
-            );
-        }
-        o.push_str("</g>\n</svg>\n");
+        svg_axis_labels(&mut o, f, &self.x_label, &self.y_label);
+        let names = self.groups.iter().map(|g| g.name.as_str());
+        svg_legend(&mut o, f, names, |k, (x, y)| {
+            format!(
+                r#"<rect x="{x:.2}" y="{:.2}" width="{:.2}" height="{:.2}" fill="{}"/>"#,
+                y + 0.15 * f.line_h,
+                3.0 * f.char_w,
+                0.7 * f.line_h,
+                style(k).0.hex()
+            )
+        });
         Ok(o)
     }
 
@@ -939,93 +960,37 @@ impl BarChart {
     pub fn png(&self, width: u32, height: u32) -> Result<Vec<u8>, PlotError> {
         self.check()?;
         check_size(width, height)?;
-        let scale = if height >= 600 { 2 } else { 1 };
-        let cw = f64::from(6 * scale);
-        let l = BarLayout::new(self, width, height, cw, f64::from(10 * scale));
+        let r = Raster::for_height(height);
+        let l = BarLayout::new(self, width, height, r.char_w, r.line_h);
+        let f = &l.frame;
         let mut c = Canvas::new(width as usize, height as usize);
-        let grey = Rgb([0xe0, 0xe0, 0xe0]);
-        let line_w = f64::from(scale);
-        for &t in &l.y.ticks {
-            let y = l.py(t);
-            c.stroke(&[(l.x0, y), (l.x1, y)], line_w, grey, false);
-        }
+        png_grid(&mut c, f, &r, &[]);
         for (g, _, (x0, y0, x1, y1), _) in self.bars(&l) {
             c.fill_polygon(&[(x0, y0), (x1, y0), (x1, y1), (x0, y1)], style(g).0, 1.0);
         }
-        c.stroke(
-            &[(l.x0, l.y0), (l.x0, l.y1), (l.x1, l.y1)],
-            line_w,
-            Rgb::BLACK,
-            false,
-        );
-        let tick = 5.0 * f64::from(scale);
-        let gh = f64::from(7 * scale);
-        let wide = |text: &str| text.chars().count() as f64 * cw;
-        for &t in &l.y.ticks {
-            let y = l.py(t);
-            c.stroke(&[(l.x0 - tick, y), (l.x0, y)], line_w, Rgb::BLACK, false);
-            let text = l.y.label(t);
-            c.text(
-                &text,
-                l.x0 - tick - 4.0 - wide(&text),
-                y - 0.5 * gh,
-                scale,
-                Rgb::BLACK,
-            );
-        }
+        png_axes(&mut c, f, &r, &[]);
         let nc = self.categories.len();
         for (k, name) in self.categories.iter().enumerate() {
             let (left, w) = l.slot(k, nc);
             c.text(
                 name,
-                left + 0.5 * (w - wide(name)),
-                l.label_y(k) - gh,
-                scale,
+                left + 0.5 * (w - r.text_w(name)),
+                l.label_y(k) - r.glyph_h,
+                r.scale,
                 Rgb::BLACK,
             );
         }
-        c.text(
-            &self.title,
-            0.5 * (l.x0 + l.x1 - wide(&self.title)),
-            0.6 * l.line_h,
-            scale,
-            Rgb::BLACK,
-        );
-        c.text(
-            &self.x_label,
-            0.5 * (l.x0 + l.x1 - wide(&self.x_label)),
-            l.height - 1.5 * l.line_h,
-            scale,
-            Rgb::BLACK,
-        );
-        c.text_up(
-            &self.y_label,
-            0.4 * l.line_h,
-            0.5 * (l.y0 + l.y1 + wide(&self.y_label)),
-            scale,
-            Rgb::BLACK,
-        );
-        for (k, g) in self.groups.iter().enumerate() {
-            let (x, y) = l.legend_at(k);
-            let (top, bottom) = (y + 0.15 * l.line_h, y + 0.85 * l.line_h);
+        png_titles(&mut c, f, &r, [&self.title, &self.x_label, &self.y_label]);
+        let names = self.groups.iter().map(|g| g.name.as_str());
+        png_legend(&mut c, f, &r, names, |c, k, (x, y)| {
+            let (top, bottom) = (y + 0.15 * f.line_h, y + 0.85 * f.line_h);
+            let right = x + 3.0 * r.char_w;
             c.fill_polygon(
-                &[
-                    (x, top),
-                    (x + 3.0 * cw, top),
-                    (x + 3.0 * cw, bottom),
-                    (x, bottom),
-                ],
+                &[(x, top), (right, top), (right, bottom), (x, bottom)],
                 style(k).0,
                 1.0,
             );
-            c.text(
-                &g.name,
-                x + 4.0 * cw,
-                y + 0.5 * l.line_h - 0.5 * gh,
-                scale,
-                Rgb::BLACK,
-            );
-        }
+        });
         c.to_png()
     }
 
@@ -1033,14 +998,27 @@ impl BarChart {
     /// atomically; returns their paths.
     pub fn write(&self, dir: &Path, stem: &str) -> Result<[PathBuf; 2], CliError> {
         let svg = self.svg(SVG_SIZE.0, SVG_SIZE.1)?;
-        let png = self.png(PNG_SIZE.0, PNG_SIZE.1)?;
-        let (svg_path, png_path) = (
-            dir.join(format!("{stem}.svg")),
-            dir.join(format!("{stem}.png")),
-        );
-        write_atomic(&svg_path, svg.as_bytes())?;
-        write_atomic(&png_path, &png)?;
-        Ok([svg_path, png_path])
+        write_pair(dir, stem, &svg, &self.png(PNG_SIZE.0, PNG_SIZE.1)?)
+    }
+}
+
+/// Writes `<stem>.svg` and `<stem>.png` into `dir`, atomically; returns their paths.
+fn write_pair(dir: &Path, stem: &str, svg: &str, png: &[u8]) -> Result<[PathBuf; 2], CliError> {
+    let (svg_path, png_path) = (
+        dir.join(format!("{stem}.svg")),
+        dir.join(format!("{stem}.png")),
+    );
+    write_atomic(&svg_path, svg.as_bytes())?;
+    write_atomic(&png_path, png)?;
+    Ok([svg_path, png_path])
+}
+
+/// The SVG attribute of a dashed line (nothing for a solid one).
+fn svg_dash(dashed: bool) -> &'static str {
+    if dashed {
+        r#" stroke-dasharray="7 5""#
+    } else {
+        ""
     }
 }
 
@@ -1403,11 +1381,14 @@ mod tests {
             .unwrap();
         let mut buf = vec![0; reader.output_buffer_size().unwrap()];
         reader.next_frame(&mut buf).unwrap();
-        let (x, y) = ((0.5 * (l.x0 + l.x1)) as usize, l.py(0.3).floor() as usize);
+        let (x, y) = (
+            (0.5 * (l.frame.x0 + l.frame.x1)) as usize,
+            l.frame.py(0.3).floor() as usize,
+        );
         let i = 3 * (y * w as usize + x);
         assert_eq!(&buf[i..i + 3], &PALETTE[0].0);
         // Far above the line the plot is background (white or the light grid).
-        let i = 3 * ((l.y0 as usize + 3) * w as usize + x + 1);
+        let i = 3 * ((l.frame.y0 as usize + 3) * w as usize + x + 1);
         assert!(buf[i..i + 3].iter().all(|&v| v >= 0xe0));
     }
 
@@ -1484,12 +1465,12 @@ mod tests {
             ));
         let l = Layout::new(&c, 800, 500, 7.0, 14.0);
         assert!(
-            l.py(0.8) > l.y0 + 2.0,
+            l.frame.py(0.8) > l.frame.y0 + 2.0,
             "0.8 at {} with the top at {}",
-            l.py(0.8),
-            l.y0
+            l.frame.py(0.8),
+            l.frame.y0
         );
-        assert!(l.py(0.0) < l.y1 - 2.0);
+        assert!(l.frame.py(0.0) < l.frame.y1 - 2.0);
     }
 
     #[test]
@@ -1564,7 +1545,7 @@ mod bar_tests {
         }
         // Where a value is missing the slot stays background.
         let (x0, _, x1, _) = l.bar(2, 3, 0, 2, 1.0);
-        let (x, y) = (0.5 * (x0 + x1), l.py(0.5));
+        let (x, y) = (0.5 * (x0 + x1), l.frame.py(0.5));
         let i = 3 * (y as usize * w as usize + x as usize);
         assert!(buf[i..i + 3].iter().all(|&v| v >= 0xe0));
     }
