@@ -1016,3 +1016,66 @@ fn action_kernel_errors_are_typed() {
         Err(ApprenticeError::NonFinite { .. })
     ));
 }
+
+/// Measurement (ignored; run with `cargo test --release -p apprentice --test integration
+/// measure_full_label_gridworld -- --ignored --nocapture`): AL-MRF learned from *every* state
+/// of smooth 8 × 8 grids labelled by the optimal policy, then planned with Algorithm 2, as the
+/// fraction of V* its plan reaches, for three likelihood settings: pseudo-likelihood at
+/// l2 = 0.1 for θ, λ, μ; pseudo-likelihood with l2 = 10 on λ and μ; mean field at l2 = 0.1.
+#[test]
+#[ignore]
+fn measure_full_label_gridworld_plans() {
+    use apprentice::LargeComponents;
+    use envs::GridFamilyParams;
+    let fam = GridFamilyParams::smooth(8, 8).check().unwrap();
+    let settings = [
+        (
+            "pseudo-likelihood, l2 0.1",
+            LargeComponents::PseudoLikelihood,
+            0.1,
+        ),
+        (
+            "pseudo-likelihood, l2 10 on λ, μ",
+            LargeComponents::PseudoLikelihood,
+            10.0,
+        ),
+        ("mean field, l2 0.1", LargeComponents::MeanField, 0.1),
+    ];
+    for seed in 0..6u64 {
+        let grid = fam.sample(&mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
+        let fm = grid.mdp();
+        let (s_n, a_n) = (fm.num_states(), fm.num_actions());
+        let mut phi = vec![0.0; s_n * a_n * s_n];
+        for s in (0..s_n).filter(|&s| !grid.terminal()[s]) {
+            for a in 0..a_n {
+                let (to, p) = fm.successors(s, a);
+                for (&s2, &pr) in to.iter().zip(p) {
+                    phi[(s * a_n + a) * s_n + s2 as usize] += pr;
+                }
+            }
+        }
+        let mdp = LayeredMdp::from_finite_mdp(fm, s_n, &phi, grid.graph()).unwrap();
+        let truth = vec![fm.reward_table(); mdp.horizon()];
+        let (expert, _) = mdp.optimal_policy(&truth).unwrap();
+        let v_star = mdp.policy_value(&truth, &expert).unwrap();
+        let labels = ExpertLabels::full(&expert);
+        for (name, large, l2_pair) in settings {
+            let params = AlMrfParams::al_mrf()
+                .l2_theta(0.1)
+                .l2_lambda(l2_pair)
+                .l2_mu(l2_pair)
+                .likelihood(LikelihoodParams::new().large(large))
+                .check()
+                .unwrap();
+            let model = AlMrf::learn(&[(&mdp, &labels)], &params).unwrap();
+            let plan = model.plan(&mdp).unwrap();
+            let v = mdp.policy_value(&truth, &plan.policy).unwrap();
+            println!(
+                "grid {seed}, {name}: V/V* = {:.3} (λ = {:.3}, μ = {:.3})",
+                v / v_star,
+                model.lambda(),
+                model.mu()
+            );
+        }
+    }
+}
