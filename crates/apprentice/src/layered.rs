@@ -492,7 +492,6 @@ impl LayeredMdp {
         let h = self.horizon();
         let mut q: Vec<Vec<f64>> = vec![Vec::new(); h];
         for t in (0..h).rev() {
-            let layer = &self.layers[t];
             let next_v: Vec<f64> = if t + 1 < h {
                 let nl = &self.layers[t + 1];
                 (0..nl.num_states())
@@ -501,17 +500,7 @@ impl LayeredMdp {
             } else {
                 Vec::new()
             };
-            q[t] = (0..layer.num_rows())
-                .map(|r| {
-                    let (to, p) = layer.successors(r);
-                    let future: f64 = to
-                        .iter()
-                        .zip(p)
-                        .map(|(&s2, &pr)| pr * next_v[s2 as usize])
-                        .sum();
-                    rewards[t][r] + self.gamma * future
-                })
-                .collect();
+            q[t] = self.backup(t, &rewards[t], &next_v);
         }
         Ok(q)
     }
@@ -526,17 +515,7 @@ impl LayeredMdp {
         let mut next_v: Vec<f64> = Vec::new();
         for t in (0..h).rev() {
             let layer = &self.layers[t];
-            q[t] = (0..layer.num_rows())
-                .map(|r| {
-                    let (to, p) = layer.successors(r);
-                    let future: f64 = to
-                        .iter()
-                        .zip(p)
-                        .map(|(&s2, &pr)| pr * next_v[s2 as usize])
-                        .sum();
-                    rewards[t][r] + self.gamma * future
-                })
-                .collect();
+            q[t] = self.backup(t, &rewards[t], &next_v);
             let (mut v, mut a_best) = (
                 Vec::with_capacity(layer.num_states()),
                 Vec::with_capacity(layer.num_states()),
@@ -600,7 +579,26 @@ impl LayeredMdp {
         Ok(phi)
     }
 
-    fn check_rewards(&self, rewards: &[Vec<f64>]) -> Result<()> {
+    /// One hard backup of layer `t`: `R(s, a) + γ Σ_{s′} T(s, a, s′) V′(s′)` per row, with
+    /// `next_v` the next layer's state values (empty for the last layer, which has no
+    /// successors).
+    fn backup(&self, t: usize, rewards: &[f64], next_v: &[f64]) -> Vec<f64> {
+        let layer = &self.layers[t];
+        (0..layer.num_rows())
+            .map(|r| {
+                let (to, p) = layer.successors(r);
+                let future: f64 = to
+                    .iter()
+                    .zip(p)
+                    .map(|(&s2, &pr)| pr * next_v[s2 as usize])
+                    .sum();
+                rewards[r] + self.gamma * future
+            })
+            .collect()
+    }
+
+    /// Checks that `rewards` has one vector of [`Layer::num_rows`] entries per layer.
+    pub(crate) fn check_rewards(&self, rewards: &[Vec<f64>]) -> Result<()> {
         if rewards.len() != self.horizon() {
             return Err(ApprenticeError::len(
                 "reward layers",

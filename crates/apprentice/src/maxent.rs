@@ -81,22 +81,10 @@ pub struct SoftSolution {
     pub pi: Vec<Vec<f64>>,
 }
 
+/// The shapes (as [`LayeredMdp`] checks them) and finite entries.
 fn check_rewards(mdp: &LayeredMdp, rewards: &[Vec<f64>]) -> Result<()> {
-    if rewards.len() != mdp.horizon() {
-        return Err(ApprenticeError::len(
-            "reward layers",
-            mdp.horizon(),
-            rewards.len(),
-        ));
-    }
-    for (t, (l, r)) in mdp.layers().iter().zip(rewards).enumerate() {
-        if r.len() != l.num_rows() {
-            return Err(ApprenticeError::len(
-                format!("rewards of layer {t}"),
-                l.num_rows(),
-                r.len(),
-            ));
-        }
+    mdp.check_rewards(rewards)?;
+    for (t, r) in rewards.iter().enumerate() {
         if let Some(k) = r.iter().position(|x| !x.is_finite()) {
             return Err(ApprenticeError::NonFinite {
                 what: "reward",
