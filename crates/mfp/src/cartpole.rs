@@ -60,7 +60,10 @@ pub const DEFAULT_TRIALS: usize = 10;
 pub const METHOD_NAMES: [&str; 5] = ["mrf", "values-only", "power", "cem", "reference"];
 
 /// The plant variant (DESIGN.md §5).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "kebab-case")]
 pub enum Variant {
     /// Friction on the two middle segments (the paper's plant; default).
     Nonuniform,
@@ -68,6 +71,7 @@ pub enum Variant {
     Uniform,
     /// No friction.
     #[value(name = "none")]
+    #[serde(rename = "none")]
     Frictionless,
     /// The middle segments with the smooth `tanh` friction model.
     Smooth,
@@ -94,7 +98,10 @@ impl Variant {
 }
 
 /// The policy class (`u = Σ p_i q_i(s)`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "kebab-case")]
 pub enum PolicyChoice {
     /// The paper's 14 features (default of Figure 1).
     Paper,
@@ -119,7 +126,8 @@ impl PolicyChoice {
 }
 
 /// Options of `mfp cartpole`.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone, clap::Args, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default, rename_all = "kebab-case")]
 pub struct CartpoleOptions {
     /// Independent trials per method [default: 10, or 50 with --full].
     #[arg(long)]
@@ -153,6 +161,7 @@ pub struct CartpoleOptions {
     pub full: bool,
     /// Output folder for metrics.json, figure1.{svg,png}, config.toml and report.md.
     #[arg(long)]
+    #[serde(skip)]
     pub out: Option<PathBuf>,
 }
 
@@ -252,6 +261,29 @@ pub struct CartpoleResult {
 enum Runner {
     Search(Box<dyn ContinuousSearch>),
     Reference,
+}
+
+/// `mfp cartpole` with the run-control flags (crate::runs): the entry point of the command line
+/// and of `mfp reproduce`.
+pub fn run(
+    opts: &CartpoleOptions,
+    args: &crate::runs::RunArgs,
+) -> Result<crate::runs::Outcome, CliError> {
+    if args.shard.is_some() || args.resume || args.merging {
+        return Err(CliError::Invalid {
+            name: "--shard",
+            reason: "this experiment does not store its trials yet".into(),
+        });
+    }
+    let r = cartpole(opts)?;
+    Ok(crate::runs::Outcome {
+        experiment: "cartpole",
+        json: r.json,
+        summary: r.summary,
+        claims: Vec::new(),
+        figures: vec!["figure1.png".into()],
+        complete: true,
+    })
 }
 
 /// `mfp cartpole` (module docs).

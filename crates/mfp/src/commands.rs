@@ -44,6 +44,24 @@ pub enum CliError {
     /// A figure could not be drawn.
     #[error(transparent)]
     Plot(crate::plot::PlotError),
+    /// A config file that cannot be read, with an unknown key or an invalid value (the
+    /// message names the key and its line).
+    #[error("config {}: {message}", path.display())]
+    Config {
+        /// The config file.
+        path: PathBuf,
+        /// What is wrong, and where.
+        message: String,
+    },
+    /// A run folder or a stored unit that cannot be used: another config, a missing unit, a
+    /// corrupt file (`--resume`, `mfp merge`, `mfp plan`).
+    #[error("{}: {reason}", path.display())]
+    Run {
+        /// The folder or file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
     /// A command-line value outside its domain.
     #[error("invalid argument {name}: {reason}")]
     Invalid {

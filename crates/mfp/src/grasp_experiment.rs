@@ -92,7 +92,8 @@ pub const TARGET_RATE: f64 = 0.7;
 const FOV_Y: f64 = 40.0;
 
 /// Options of `mfp grasp`.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone, clap::Args, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default, rename_all = "kebab-case")]
 pub struct GraspOptions {
     /// The training object: a mesh path with its sidecar `<stem>.object.toml`, or
     /// `procedural:<kind>:<seed>`.
@@ -123,6 +124,7 @@ pub struct GraspOptions {
     /// Output folder for metrics.json, figure2.{svg,png}, table2_METHOD.{svg,png},
     /// config.toml and report.md.
     #[arg(long)]
+    #[serde(skip)]
     pub out: Option<PathBuf>,
 }
 
@@ -287,6 +289,29 @@ fn check_options(opts: &GraspOptions) -> Result<(), CliError> {
         });
     }
     Ok(())
+}
+
+/// `mfp grasp` with the run-control flags (crate::runs): the entry point of the command line
+/// and of `mfp reproduce`.
+pub fn run(
+    opts: &GraspOptions,
+    args: &crate::runs::RunArgs,
+) -> Result<crate::runs::Outcome, CliError> {
+    if args.shard.is_some() || args.resume || args.merging {
+        return Err(CliError::Invalid {
+            name: "--shard",
+            reason: "this experiment does not store its trials yet".into(),
+        });
+    }
+    let r = grasp(opts)?;
+    Ok(crate::runs::Outcome {
+        experiment: "grasp",
+        json: r.json,
+        summary: r.summary,
+        claims: Vec::new(),
+        figures: vec!["figure2.png".into()],
+        complete: true,
+    })
 }
 
 /// `mfp grasp` (module docs).

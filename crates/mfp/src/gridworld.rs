@@ -58,7 +58,10 @@ pub const REGRET_TOLERANCE: f64 = 0.01;
 const GRID_STREAM: u64 = 0x6772_6964;
 
 /// `--family`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "kebab-case")]
 pub enum FamilyChoice {
     /// The smooth family only.
     Smooth,
@@ -86,7 +89,8 @@ fn family_name(f: GridFamily) -> &'static str {
 }
 
 /// Options of `mfp gridworld`.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone, clap::Args, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default, rename_all = "kebab-case")]
 pub struct GridworldOptions {
     /// Independent trials (one grid each) per method and family [default: 10, or 50 with
     /// --full].
@@ -114,6 +118,7 @@ pub struct GridworldOptions {
     /// Output folder for metrics.json, regret_FAMILY.{svg,png}, config.toml and report.md
     /// (with --irl: irl_FAMILY.{svg,png}).
     #[arg(long)]
+    #[serde(skip)]
     pub out: Option<PathBuf>,
     /// Apprenticeship learning instead (crate::gridworld_irl): AL-MRF against MaxEnt IRL from
     /// demonstrations of the optimal policy.
@@ -169,6 +174,32 @@ struct FamilyRuns {
     /// `(ε or None for values-only, run)`.
     runs: Vec<(Option<f64>, MethodRun)>,
     summaries: Vec<Summary>,
+}
+
+/// `mfp gridworld` with the run-control flags (crate::runs): the entry point of the command line
+/// and of `mfp reproduce`.
+pub fn run(
+    opts: &GridworldOptions,
+    args: &crate::runs::RunArgs,
+) -> Result<crate::runs::Outcome, CliError> {
+    if args.shard.is_some() || args.resume || args.merging {
+        return Err(CliError::Invalid {
+            name: "--shard",
+            reason: "this experiment does not store its trials yet".into(),
+        });
+    }
+    if opts.irl {
+        return crate::gridworld_irl::run(opts, args);
+    }
+    let r = gridworld(opts)?;
+    Ok(crate::runs::Outcome {
+        experiment: "gridworld",
+        json: r.json,
+        summary: r.summary,
+        claims: Vec::new(),
+        figures: Vec::new(),
+        complete: true,
+    })
 }
 
 /// `mfp gridworld` (module docs).

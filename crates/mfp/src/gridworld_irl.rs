@@ -524,6 +524,29 @@ fn check_options(opts: &GridworldOptions, trials: usize) -> Result<(), CliError>
     Ok(())
 }
 
+/// `mfp gridworld --irl` with the run-control flags (crate::runs): the entry point of the command line
+/// and of `mfp reproduce`.
+pub fn run(
+    opts: &GridworldOptions,
+    args: &crate::runs::RunArgs,
+) -> Result<crate::runs::Outcome, CliError> {
+    if args.shard.is_some() || args.resume || args.merging {
+        return Err(CliError::Invalid {
+            name: "--shard",
+            reason: "this experiment does not store its trials yet".into(),
+        });
+    }
+    let r = gridworld_irl(opts)?;
+    Ok(crate::runs::Outcome {
+        experiment: "gridworld-irl",
+        json: r.json,
+        summary: r.summary,
+        claims: Vec::new(),
+        figures: Vec::new(),
+        complete: true,
+    })
+}
+
 /// `mfp gridworld --irl` (module docs).
 pub fn gridworld_irl(opts: &GridworldOptions) -> Result<GridworldResult, CliError> {
     let trials = opts.trials.unwrap_or(if opts.full {

@@ -15,6 +15,8 @@ pub mod gridworld;
 pub mod gridworld_irl;
 pub mod instances;
 pub mod plot;
+pub mod reproduce;
+pub mod runs;
 
 /// The README's code blocks run as doctests, so its library example cannot rot.
 #[doc = include_str!("../../../README.md")]

@@ -6,9 +6,11 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::parser::ValueSource;
+use clap::{ArgMatches, CommandFactory, FromArgMatches, Parser, Subcommand};
 
 use mfp::commands::{self, CliError};
+use mfp::runs::{self, RunArgs};
 
 /// Markov field policies: learning, experiments and the MRF inference engine.
 #[derive(Debug, Parser)]
@@ -78,6 +80,8 @@ enum Command {
     Cartpole {
         #[command(flatten)]
         opts: mfp::cartpole::CartpoleOptions,
+        #[command(flatten)]
+        run: RunArgs,
         /// Print one JSON object as the last line of stdout.
         #[arg(long)]
         json: bool,
@@ -87,6 +91,8 @@ enum Command {
     Gridworld {
         #[command(flatten)]
         opts: mfp::gridworld::GridworldOptions,
+        #[command(flatten)]
+        run: RunArgs,
         /// Print one JSON object as the last line of stdout.
         #[arg(long)]
         json: bool,
@@ -97,6 +103,43 @@ enum Command {
     Grasp {
         #[command(flatten)]
         opts: mfp::grasp_experiment::GraspOptions,
+        #[command(flatten)]
+        run: RunArgs,
+        /// Print one JSON object as the last line of stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Every experiment of the paper (gridworld forward and inverse, cart-pole Figure 1, grasp
+    /// Figure 2 and Table 2) into one folder, with `report.md`: the paper's claims next to
+    /// our measurements, the figures inline, configs, seeds, versions and timings.
+    Reproduce {
+        #[command(flatten)]
+        opts: mfp::reproduce::ReproduceOptions,
+        /// Print one JSON object as the last line of stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print an experiment's default config (TOML, every key under its flag's help): edit it
+    /// and pass it back with `--config FILE`.
+    Config {
+        /// The experiment.
+        experiment: mfp::reproduce::ConfigName,
+        /// With `reproduce`: the `--full` preset instead of `--quick`.
+        #[arg(long)]
+        full: bool,
+        /// Print one JSON object as the last line of stdout (the TOML in `"config"`).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Combine the parts of a sharded run (`--shard I/N`) into the metrics, figures and report
+    /// of the unsharded run: byte-identical metrics and figures.
+    Merge {
+        /// The part folders (each the `--out` of one shard).
+        #[arg(required = true)]
+        parts: Vec<PathBuf>,
+        /// The folder of the merged run (created if missing).
+        #[arg(long)]
+        out: PathBuf,
         /// Print one JSON object as the last line of stdout.
         #[arg(long)]
         json: bool,
@@ -121,7 +164,45 @@ enum Command {
     },
 }
 
-fn run(cli: Cli) -> Result<(serde_json::Value, bool), CliError> {
+/// The clap ids of the flags given on the command line of the subcommand (not defaults).
+fn explicit_ids(matches: &ArgMatches) -> Vec<String> {
+    matches
+        .subcommand()
+        .map(|(_, m)| {
+            m.ids()
+                .filter(|id| m.value_source(id.as_str()) == Some(ValueSource::CommandLine))
+                .map(|id| id.as_str().to_string())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The options with `--config FILE` applied under the explicit flags; `--out` stays the
+/// command line's.
+fn configured<T>(
+    opts: T,
+    run: &RunArgs,
+    explicit: &[String],
+    out: impl FnOnce(&mut T, &T),
+) -> Result<T, CliError>
+where
+    T: serde::Serialize + serde::de::DeserializeOwned,
+{
+    match &run.config {
+        None => Ok(opts),
+        Some(path) => {
+            let mut merged = runs::merge_config(&opts, path, explicit)?;
+            out(&mut merged, &opts);
+            Ok(merged)
+        }
+    }
+}
+
+fn outcome(o: runs::Outcome, json: bool) -> (serde_json::Value, bool) {
+    (if json { o.json } else { o.summary }, json)
+}
+
+fn run(cli: Cli, explicit: &[String]) -> Result<(serde_json::Value, bool), CliError> {
     match cli.command {
         Command::Maxflow {
             file,
@@ -142,16 +223,40 @@ fn run(cli: Cli) -> Result<(serde_json::Value, bool), CliError> {
             opts,
             json,
         } => Ok((mfp::grasp::grasp_scene(&object, &out, &opts)?, json)),
-        Command::Cartpole { opts, json } => {
-            let r = mfp::cartpole::cartpole(&opts)?;
+        Command::Cartpole { opts, run, json } => {
+            let opts = configured(opts, &run, explicit, |m, o| m.out.clone_from(&o.out))?;
+            Ok(outcome(mfp::cartpole::run(&opts, &run)?, json))
+        }
+        Command::Gridworld { opts, run, json } => {
+            let opts = configured(opts, &run, explicit, |m, o| m.out.clone_from(&o.out))?;
+            Ok(outcome(mfp::gridworld::run(&opts, &run)?, json))
+        }
+        Command::Grasp { opts, run, json } => {
+            let opts = configured(opts, &run, explicit, |m, o| m.out.clone_from(&o.out))?;
+            Ok(outcome(mfp::grasp_experiment::run(&opts, &run)?, json))
+        }
+        Command::Reproduce { opts, json } => {
+            let r = mfp::reproduce::reproduce(&opts, explicit)?;
             Ok((if json { r.json } else { r.summary }, json))
         }
-        Command::Gridworld { opts, json } => {
-            let r = mfp::gridworld::gridworld(&opts)?;
-            Ok((if json { r.json } else { r.summary }, json))
+        Command::Config {
+            experiment,
+            full,
+            json,
+        } => {
+            let text = mfp::reproduce::config_defaults(experiment, full, &Cli::command())?;
+            if json {
+                Ok((
+                    serde_json::json!({"experiment": experiment.name(), "config": text}),
+                    true,
+                ))
+            } else {
+                print!("{text}");
+                Ok((serde_json::Value::Null, false))
+            }
         }
-        Command::Grasp { opts, json } => {
-            let r = mfp::grasp_experiment::grasp(&opts)?;
+        Command::Merge { parts, out, json } => {
+            let r = mfp::reproduce::merge(&out, &parts)?;
             Ok((if json { r.json } else { r.summary }, json))
         }
         Command::Demo {
@@ -172,12 +277,17 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
         )
         .init();
-    let cli = Cli::parse();
-    match run(cli) {
+    let matches = Cli::command().get_matches();
+    let cli = match Cli::from_arg_matches(&matches) {
+        Ok(cli) => cli,
+        Err(e) => e.exit(),
+    };
+    let explicit = explicit_ids(&matches);
+    match run(cli, &explicit) {
         Ok((value, json)) => {
             if json {
                 println!("{value}");
-            } else {
+            } else if !value.is_null() {
                 println!("{}", commands::human(&value));
             }
             ExitCode::SUCCESS

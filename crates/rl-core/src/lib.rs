@@ -46,6 +46,7 @@ mod error;
 mod features;
 mod lstd;
 mod mdp;
+pub mod persist;
 mod policy;
 
 pub use dataset::{Dataset, Episode, Transition, rollout, sample_episodes};
