@@ -600,6 +600,20 @@ pub fn config_text<T: Serialize>(header: &str, value: &T) -> String {
     out
 }
 
+/// The canonical config text of a run of `experiment` with options `value`: what the run
+/// folder's `config.toml` holds, what the manifest records and what the fingerprint hashes.
+/// It depends on the options alone (no command line, no shard, no date), so every shard of a
+/// run and the unsharded run share it.
+pub fn canonical_config<T: Serialize>(experiment: &str, value: &T) -> String {
+    config_text(
+        &format!(
+            "mfp {experiment}: the effective config of this run.\nRead it back with \
+             `--config FILE`; `mfp config {experiment}` lists every key with its help."
+        ),
+        value,
+    )
+}
+
 /// `mfp config EXPERIMENT`: the defaults `value` as TOML, each key under its flag's help
 /// (from `command`, the experiment's clap subcommand); keys without a value (an optional flag
 /// with a computed default) are written commented out with their help.
