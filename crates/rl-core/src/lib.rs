@@ -17,7 +17,10 @@
 //!   ([`sample_episodes`]);
 //! - LSTD and LSTD-Q (ridge and nested), dense and sparse, per step over a finite horizon;
 //! - kernel Bellman errors `BE(K, w_{t:t+1}, π_{t:t+1})` (paper §2 and §3.1), the "structure
-//!   penalty" of Markov field policies, in L1 (a linear program) and L2 (closed form).
+//!   penalty" of Markov field policies, in L1 (a linear program) and L2 (closed form);
+//! - versioned model files ([`persist`]): a learned model or policy saved with serde +
+//!   postcard inside a header naming its kind and schema version, written atomically, and
+//!   refused with a clear error when it comes from another version or is another kind.
 //!
 //! ```
 //! use rl_core::{FiniteMdp, MdpEnv, Reward, StochasticPolicy, TimeLimit, sample_episodes};
