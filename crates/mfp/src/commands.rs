@@ -62,6 +62,10 @@ pub enum CliError {
         /// Why.
         reason: String,
     },
+    /// Not a failure: the arguments were checked and [`crate::runs::RunArgs::check_only`]
+    /// asked to stop there (`mfp reproduce` checks every experiment before it runs any).
+    #[error("the arguments were checked; nothing was run")]
+    Checked,
     /// A command-line value outside its domain.
     #[error("invalid argument {name}: {reason}")]
     Invalid {

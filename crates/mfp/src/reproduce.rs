@@ -375,6 +375,27 @@ pub fn reproduce(
         config: None,
         ..opts.run.clone()
     };
+    // Every experiment's arguments first, so that bad input writes nothing.
+    let check = RunArgs {
+        check_only: true,
+        ..args.clone()
+    };
+    for &e in &config.experiments {
+        match run_one(e, &config, out, &check) {
+            Err(CliError::Checked) => {}
+            Err(err) => return Err(err),
+            Ok(_) => {
+                return Err(CliError::Invalid {
+                    name: "experiments",
+                    reason: format!(
+                        "`{}` ran without opening its run folder while its arguments were \
+                         checked",
+                        e.name()
+                    ),
+                });
+            }
+        }
+    }
     let _top = runs::RunContext::open("reproduce", &config_text, Some(out), &args)?;
     write_atomic(&out.join("config.toml"), config_text.as_bytes())?;
     let clock = Instant::now();
@@ -524,8 +545,8 @@ fn report(preset: &str, ran: &[Ran], seconds: f64) -> String {
         md,
         "# Reproducing *Algorithms for Learning Markov Field Policies*\n\n\
          Boularias, Kroemer & Peters. Every experiment of the paper, run by `{}` \
-         (the `--{preset}` preset), with mfp {} (Rust ≥ {}), {} threads; {:.1} minutes in \
-         all.\n\n\
+         (the `--{preset}` preset), with mfp {} at commit `{}`, built by {}, on {} threads; \
+         {:.1} minutes in all.\n\n\
          Each claim of the paper is set next to this run's measurement and a verdict: \
          *reproduced* when the measurement agrees beyond noise (a difference beyond {} \
          standard errors, or the claimed level reached), *not reproduced* when it contradicts \
@@ -534,7 +555,8 @@ fn report(preset: &str, ran: &[Ran], seconds: f64) -> String {
          `docs/reproduction.md` discusses them.\n",
         crate::experiment::command_line(),
         env!("CARGO_PKG_VERSION"),
-        env!("CARGO_PKG_RUST_VERSION"),
+        env!("MFP_GIT_COMMIT"),
+        env!("MFP_RUSTC_VERSION"),
         rayon::current_num_threads(),
         seconds / 60.0,
         crate::experiment::SIGNIFICANCE,

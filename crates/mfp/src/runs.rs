@@ -122,6 +122,11 @@ pub struct RunArgs {
     /// Set by `mfp merge`: every unit must be stored; none is computed.
     #[arg(skip)]
     pub merging: bool,
+    /// Set by `mfp reproduce` before it runs anything: check every experiment's arguments and
+    /// stop. [`RunContext::open`], which each driver calls once its arguments are checked,
+    /// then returns [`CliError::Checked`] instead of opening anything.
+    #[arg(skip)]
+    pub check_only: bool,
 }
 
 /// One claim of the paper next to our measurement, for `report.md` and `mfp reproduce`.
@@ -295,6 +300,9 @@ impl RunContext {
         out: Option<&Path>,
         args: &RunArgs,
     ) -> Result<RunContext, CliError> {
+        if args.check_only {
+            return Err(CliError::Checked);
+        }
         let Some(dir) = out else {
             for (set, name) in [
                 (args.shard.is_some(), "--shard"),
@@ -666,7 +674,9 @@ pub fn config_template<T: Serialize>(header: &str, value: &T, command: &clap::Co
         }
     };
     // Flags of the command that are not options of the experiment.
-    const NOT_CONFIG: [&str; 7] = ["out", "json", "config", "shard", "resume", "help", "version"];
+    const NOT_CONFIG: [&str; 7] = [
+        "out", "json", "config", "shard", "resume", "help", "version",
+    ];
     for key in &order {
         if let Some(v) = table.get(key) {
             emit(key, Some(v), help.get(key));
