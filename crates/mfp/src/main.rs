@@ -225,15 +225,27 @@ fn run(cli: Cli, explicit: &[String]) -> Result<(serde_json::Value, bool), CliEr
         } => Ok((mfp::grasp::grasp_scene(&object, &out, &opts)?, json)),
         Command::Cartpole { opts, run, json } => {
             let opts = configured(opts, &run, explicit, |m, o| m.out.clone_from(&o.out))?;
-            Ok(outcome(mfp::cartpole::run(&opts, &run)?, json))
+            Ok(outcome(
+                mfp::cartpole::run(&opts, &run)
+                    .map_err(|e| runs::name_config_key(e, run.config.as_deref()))?,
+                json,
+            ))
         }
         Command::Gridworld { opts, run, json } => {
             let opts = configured(opts, &run, explicit, |m, o| m.out.clone_from(&o.out))?;
-            Ok(outcome(mfp::gridworld::run(&opts, &run)?, json))
+            Ok(outcome(
+                mfp::gridworld::run(&opts, &run)
+                    .map_err(|e| runs::name_config_key(e, run.config.as_deref()))?,
+                json,
+            ))
         }
         Command::Grasp { opts, run, json } => {
             let opts = configured(opts, &run, explicit, |m, o| m.out.clone_from(&o.out))?;
-            Ok(outcome(mfp::grasp_experiment::run(&opts, &run)?, json))
+            Ok(outcome(
+                mfp::grasp_experiment::run(&opts, &run)
+                    .map_err(|e| runs::name_config_key(e, run.config.as_deref()))?,
+                json,
+            ))
         }
         Command::Reproduce { opts, json } => {
             let r = mfp::reproduce::reproduce(&opts, explicit)?;

@@ -134,6 +134,13 @@ pub struct ReproduceConfig {
 
 /// Trials of `--full` (the paper's).
 pub const FULL_TRIALS: usize = 50;
+/// Trials of `--quick`: the experiments' own defaults.
+pub const QUICK_TRIALS: usize = 10;
+/// Camera-noise seeds per test view of the grasp experiment with `--quick` (its default):
+/// 5 objects × 8 views × 2 = 80 test clouds per method.
+pub const QUICK_GRASP_SEEDS: usize = 2;
+/// The same with `--full`: 400 test clouds per method.
+pub const FULL_GRASP_SEEDS: usize = 10;
 
 impl ReproduceConfig {
     /// `--quick`: every experiment with fewer trials (module docs).
@@ -141,20 +148,20 @@ impl ReproduceConfig {
         ReproduceConfig {
             experiments: ExperimentName::ALL.to_vec(),
             gridworld: GridworldOptions {
-                trials: Some(10),
+                trials: Some(QUICK_TRIALS),
                 ..GridworldOptions::default()
             },
             gridworld_irl: GridworldOptions {
                 irl: true,
-                trials: Some(5),
+                trials: Some(QUICK_TRIALS),
                 ..GridworldOptions::default()
             },
             cartpole: CartpoleOptions {
-                trials: Some(5),
+                trials: Some(QUICK_TRIALS),
                 ..CartpoleOptions::default()
             },
             grasp: GraspOptions {
-                seeds: 1,
+                seeds: QUICK_GRASP_SEEDS,
                 ..GraspOptions::default()
             },
         }
@@ -178,7 +185,7 @@ impl ReproduceConfig {
                 ..CartpoleOptions::default()
             },
             grasp: GraspOptions {
-                seeds: 10,
+                seeds: FULL_GRASP_SEEDS,
                 ..GraspOptions::default()
             },
         }

@@ -505,6 +505,23 @@ fn config_error(path: &Path, e: impl fmt::Display) -> CliError {
     }
 }
 
+/// An invalid-argument error of a run with `--config FILE`, restated as the file's key: the
+/// drivers name the flag (`--trials`), which may have come from the file (`trials`).
+pub fn name_config_key(e: CliError, config: Option<&Path>) -> CliError {
+    match (e, config) {
+        (CliError::Invalid { name, reason }, Some(path)) if name.starts_with("--") => {
+            CliError::Config {
+                path: path.to_path_buf(),
+                message: format!(
+                    "key `{}` (flag {name}, from the file or the command line): {reason}",
+                    &name[2..]
+                ),
+            }
+        }
+        (e, _) => e,
+    }
+}
+
 /// Reads a TOML file as a table (the size checked before reading).
 pub fn read_toml(path: &Path) -> Result<toml::Table, CliError> {
     let bytes = persist::read_bounded(path).map_err(|e| config_error(path, e))?;
