@@ -78,6 +78,8 @@ use envs::grasp::{
 };
 use mrf_graph::Graph;
 use nalgebra::{Isometry3, Matrix3, Point3, SymmetricEigen, Vector3};
+use rl_core::persist::Persist;
+use serde::{Deserialize, Serialize};
 
 use crate::almrf::{AlMrf, AlMrfParams, LearnReport};
 use crate::error::{ApprenticeError, Result};
@@ -381,7 +383,7 @@ pub fn patch_orientation(mdp: &GraspMdp, view: &GraspView, radius: f64, p: usize
 
 /// A grasp a method executes: the point, the orientation and whether the hand closes (a
 /// restart at `t = 2` is a grasp that is not executed).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Grasp {
     /// The point chosen at `t = 0`.
     pub point: usize,
@@ -455,7 +457,7 @@ pub fn judge_grasp(
 
 /// The methods of the grasp experiment (module docs of `mfp grasp`): AL-MRF, the baselines of
 /// the paper's Table 1 and the λ = 0 ablation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub enum GraspMethod {
     /// AL-MRF (Eq. 3, [`AlMrfParams::al_mrf`]) on the full grasp MDP, planned with Algorithm 2.
     AlMrf,
@@ -560,8 +562,9 @@ impl GraspTrainingView {
     }
 }
 
-/// A learned grasp model of one [`GraspMethod`].
-#[derive(Debug, Clone)]
+/// A learned grasp model of one [`GraspMethod`]; saved and loaded as a model file
+/// ([`rl_core::persist`], kind `apprentice::GraspModel`), the model of `mfp plan`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum GraspModel {
     /// AL-MRF or its λ = 0 ablation, on the full MDP.
     Mrf {
@@ -579,6 +582,13 @@ pub enum GraspModel {
         /// The model.
         model: AlMrf,
     },
+}
+
+/// The model file of a learned grasp model: the method, its weights and its learning report,
+/// postcard inside the versioned envelope of [`rl_core::persist`]. Version 1.
+impl Persist for GraspModel {
+    const KIND: &'static str = "apprentice::GraspModel";
+    const VERSION: u32 = 1;
 }
 
 /// What a model does on one view: the grasp it executes (if any) and its values at `t = 0`
@@ -754,5 +764,69 @@ impl GraspModel {
                 })
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rl_core::persist::{self, PersistError};
+
+    fn model(method: GraspMethod, dim: usize) -> GraspModel {
+        let params = method.almrf_params().unwrap().check().unwrap();
+        let n =
+            dim + usize::from(params.lambda()) + usize::from(params.lambda() && params.future());
+        // Weights that are not round in binary, so a lossy encoding would show.
+        let w: Vec<f64> = (0..n).map(|i| (i as f64 + 0.1).sqrt() - 1.3).collect();
+        let model = AlMrf::from_weights(dim, &params, w).unwrap();
+        if method.learns_orientations() {
+            GraspModel::Mrf { method, model }
+        } else {
+            GraspModel::Classifier { method, model }
+        }
+    }
+
+    #[test]
+    fn models_round_trip_through_their_file_bit_for_bit() {
+        for (m, dim) in [
+            (GraspMethod::AlMrf, GRASP_DIM),
+            (GraspMethod::AlMrfLambda0, GRASP_DIM),
+            (GraspMethod::Logistic, R1_DIM),
+            (GraspMethod::Amn, R1_DIM),
+        ] {
+            let a = model(m, dim);
+            let bytes = persist::to_bytes(&a).unwrap();
+            let b: GraspModel = persist::from_bytes(&bytes).unwrap();
+            assert_eq!(b.method(), m);
+            assert_eq!(b, a);
+            let bits = |x: &GraspModel| x.theta().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&a), bits(&b));
+            assert_eq!(
+                a.pairwise().map(|(l, u)| (l.to_bits(), u.to_bits())),
+                b.pairwise().map(|(l, u)| (l.to_bits(), u.to_bits()))
+            );
+        }
+    }
+
+    #[test]
+    fn other_files_are_named_errors_never_panics() {
+        let bytes = persist::to_bytes(&model(GraspMethod::AlMrf, GRASP_DIM)).unwrap();
+        for n in 0..bytes.len() {
+            assert!(
+                persist::from_bytes::<GraspModel>(&bytes[..n]).is_err(),
+                "{n}"
+            );
+        }
+        // A parameter vector is a model file of another kind.
+        let other = persist::to_bytes(&vec![0.5f64, 1.0]).unwrap();
+        let e = persist::from_bytes::<GraspModel>(&other).unwrap_err();
+        assert!(matches!(e, PersistError::Kind { .. }), "{e}");
+        assert!(e.to_string().contains("apprentice::GraspModel"), "{e}");
+        // Overlong varints at the end of the payload: an error.
+        let mut bad = bytes.clone();
+        for b in bad.iter_mut().rev().take(8) {
+            *b = 0xff;
+        }
+        assert!(persist::from_bytes::<GraspModel>(&bad).is_err());
     }
 }
