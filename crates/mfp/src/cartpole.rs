@@ -22,16 +22,38 @@
 //! - **The curve** entry k is the mean over trials of `reward_per_step` of the policy executed
 //!   in episode k (the sampled one, as in the paper), with its standard error.
 //!
+//! # Claims
+//! The run checks the paper's claims of §5.1 (Figure 1) on its own numbers, by the rule of
+//! [`crate::experiment`] (paired differences beyond [`crate::experiment::SIGNIFICANCE`]
+//! standard errors), into `Outcome::claims` and the report's "Paper claims" table: (a) the MRF
+//! prior learns faster (AUC) than λ = 0 at every ε; (b) the smaller ε, the faster; (c) the
+//! swing-up is learned — the best ε's final reward per step against [`TARGET_LEVEL`] (the
+//! paper's Figure 1 shows a high level but gives no number: the level is ours, issue 5's
+//! target); (d) against the cross-entropy method (our baseline, not the paper's). A run of one
+//! trial has no standard error: every claim is inconclusive.
+//!
+//! # Runs (`--out DIR`, `--shard`, `--resume`, `mfp merge`)
+//! Trial `i` of method `m` is the unit `<m>/<i>` of the run ([`crate::runs`]), its payload the
+//! trial's episode records and seconds ([`crate::experiment::TrialUnit`]); only the trials of
+//! [`RunContext::trials`] are run, each with the seed of its global index, so a sharded run
+//! merged is byte-identical to an unsharded one. A part writes its units, `manifest.json` and
+//! `config.toml` only.
+//!
 //! # Files (`--out DIR`)
-//! `metrics.json` (the `--json` object plus per-method summaries, the configuration and the
-//! versions), `figure1.svg` and `figure1.png` (every method, ±1 standard-error bands),
-//! `config.toml` (every parameter used, readable back), `report.md` (the command, a table of
-//! summaries, whether the MRF prior helped and by how much, the reference's level, and the
-//! paper's claim that the smaller ε the faster, checked against the measured ordering; see
-//! [`crate::experiment`] for the statistics and the rule that phrases the verdicts). Nothing is
-//! written when an argument is invalid: every check runs before the first trial.
+//! `config.toml` (the run's canonical config, readable back with `--config`), `metrics.json`
+//! (the `--json` curves, per-method summaries, the claims, every parameter of the plant, the
+//! task and the methods under `"parameters"`, and the versions: nothing in it depends on the
+//! machine, the threads, the shards or the time), `parameters.toml` (the same parameters as
+//! TOML), `timings.json` (the command line, the wall time, units computed and loaded, each
+//! trial's seconds), `figure1.svg` and `figure1.png` (every method, ±1 standard-error bands)
+//! and `report.md` (the command, the claims, a table of summaries, whether the MRF prior
+//! helped and by how much, the reference's level, the ε ordering, the timings and the
+//! parameters; see [`crate::experiment`] for the statistics and the rule that phrases the
+//! verdicts). Nothing is written when an argument is invalid: every check runs before the
+//! run folder is opened.
 
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use envs::{CartPoleParams, CartPoleSwingUp, PolicyFeatures};
 use policy_search::{
@@ -42,12 +64,17 @@ use serde_json::{Map, Value, json};
 
 use crate::commands::{CliError, write_atomic};
 use crate::experiment::{
-    self, MethodRun, MrfEntry, Summary, TomlValue, check_counts, check_eps, command_line,
-    curves_json, fmt_ms, fmt_reach, markdown_table, mrf_name, run_method, summarise, versions,
-    write_json,
+    self, Comparison, MethodRun, MrfEntry, Statistic, Summary, TomlValue, TrialUnit, check_counts,
+    check_eps, compare_trials, curves_json, fmt_diff, fmt_ms, fmt_reach, markdown_table, mrf_name,
+    run_units, summarise, verdict_of, versions, write_json,
 };
 use crate::plot::{Chart, Series};
+use crate::runs::{self, Claim, Outcome, RunArgs, RunContext, Verdict};
 
+/// The experiment's name in run folders and `mfp reproduce`.
+pub const EXPERIMENT: &str = "cartpole";
+/// The figure's file stem.
+pub const FIGURE: &str = "figure1";
 /// Reward levels of "episodes to reach" in the summaries.
 pub const REACH_LEVELS: [f64; 2] = [0.3, 0.5];
 /// The issue's target: Algorithm 1's best ε reaches this final level on the default plant.
@@ -247,47 +274,16 @@ fn parse_methods(names: &[String], eps: &[f64]) -> Result<Vec<Method>, CliError>
     Ok(out)
 }
 
-/// The result of `mfp cartpole`: the `--json` object and a compact summary for the terminal.
-#[derive(Debug, Clone)]
-pub struct CartpoleResult {
-    /// `{"experiment", "trials", "episodes", "methods": {NAME: {"episodes",
-    /// "mean_reward_per_step", "stderr"}}, ...}` (DESIGN.md §6).
-    pub json: Value,
-    /// Per method the final level, AUC and wall time, for a reader.
-    pub summary: Value,
-}
-
 /// A learning method, ready to run.
 enum Runner {
     Search(Box<dyn ContinuousSearch>),
     Reference,
 }
 
-/// `mfp cartpole` with the run-control flags (crate::runs): the entry point of the command line
-/// and of `mfp reproduce`.
-pub fn run(
-    opts: &CartpoleOptions,
-    args: &crate::runs::RunArgs,
-) -> Result<crate::runs::Outcome, CliError> {
-    if args.shard.is_some() || args.resume || args.merging {
-        return Err(CliError::Invalid {
-            name: "--shard",
-            reason: "this experiment does not store its trials yet".into(),
-        });
-    }
-    let r = cartpole(opts)?;
-    Ok(crate::runs::Outcome {
-        experiment: "cartpole",
-        json: r.json,
-        summary: r.summary,
-        claims: Vec::new(),
-        figures: vec!["figure1.png".into()],
-        complete: true,
-    })
-}
-
-/// `mfp cartpole` (module docs).
-pub fn cartpole(opts: &CartpoleOptions) -> Result<CartpoleResult, CliError> {
+/// `mfp cartpole` (module docs): the entry point of the command line and of `mfp reproduce`,
+/// with the run-control flags of [`crate::runs`].
+pub fn run(opts: &CartpoleOptions, args: &RunArgs) -> Result<Outcome, CliError> {
+    let clock = Instant::now();
     // Every check before the first trial, so that bad input writes nothing.
     let trials = opts.trials.unwrap_or(if opts.full {
         FULL_TRIALS
@@ -337,52 +333,64 @@ pub fn cartpole(opts: &CartpoleOptions) -> Result<CartpoleResult, CliError> {
         };
         runners.push((name, runner, hyper));
     }
+    let config_text = runs::canonical_config(EXPERIMENT, opts);
+    let ctx = RunContext::open(EXPERIMENT, &config_text, opts.out.as_deref(), args)?;
     if let Some(out) = &opts.out {
-        check_out(out)?;
+        write_atomic(&out.join("config.toml"), config_text.as_bytes())?;
     }
 
     let episodes = opts.episodes;
-    let mut runs: Vec<MethodRun> = Vec::with_capacity(runners.len());
+    let range = ctx.trials(trials);
+    let reference = reference_episode(&plant);
+    let mut units: Vec<Vec<TrialUnit>> = Vec::with_capacity(runners.len());
     for (name, runner, _) in &runners {
-        let run = match runner {
-            Runner::Search(s) => run_method(
+        let u = match runner {
+            Runner::Search(s) => run_units(
+                &ctx,
                 name,
-                trials,
+                range.clone(),
                 episodes,
                 opts.seed,
-                |r| Some(r.reward_per_step),
                 |_, seed, obs| s.run_trial(&task, episodes, seed, obs),
             )?,
-            Runner::Reference => {
-                let episode = reference_episode(&plant);
-                run_method(
-                    name,
-                    trials,
-                    episodes,
-                    opts.seed,
-                    |r| Some(r.reward_per_step),
-                    |_, _, obs: &mut dyn SearchObserver| {
-                        Ok((0..episodes)
-                            .map(|k| {
-                                let mut r = episode.clone();
-                                r.episode = k;
-                                obs.episode(&r);
-                                r
-                            })
-                            .collect())
-                    },
-                )?
-            }
+            Runner::Reference => run_units(
+                &ctx,
+                name,
+                range.clone(),
+                episodes,
+                opts.seed,
+                |_, _, obs: &mut dyn SearchObserver| {
+                    Ok((0..episodes)
+                        .map(|k| {
+                            let mut r = reference.clone();
+                            r.episode = k;
+                            obs.episode(&r);
+                            r
+                        })
+                        .collect())
+                },
+            )?,
         };
-        runs.push(run);
+        units.push(u);
     }
+    if ctx.is_part() {
+        return Ok(ctx.part_outcome(EXPERIMENT, runners.len() * range.len()));
+    }
+    let runs: Vec<MethodRun> = runners
+        .iter()
+        .zip(units)
+        .map(|((name, _, _), u)| {
+            MethodRun::from_units(name, u, episodes, |r| Some(r.reward_per_step))
+        })
+        .collect::<Result<_, _>>()?;
     let summaries: Vec<Summary> = runs
         .iter()
         .map(|r| summarise(r, &REACH_LEVELS, true))
         .collect::<Result<_, _>>()?;
+    let claims = claims(opts, trials, &runs, &summaries);
 
-    let json = json!({
-        "experiment": "cartpole",
+    let base = json!({
+        "experiment": EXPERIMENT,
         "trials": trials,
         "episodes": episodes,
         "seed": opts.seed,
@@ -391,7 +399,7 @@ pub fn cartpole(opts: &CartpoleOptions) -> Result<CartpoleResult, CliError> {
         "methods": curves_json(&runs, "mean_reward_per_step"),
     });
     let mut summary = experiment::human_summary(
-        "cartpole",
+        EXPERIMENT,
         trials,
         episodes,
         "reward_per_step",
@@ -399,7 +407,11 @@ pub fn cartpole(opts: &CartpoleOptions) -> Result<CartpoleResult, CliError> {
         3,
         runs.iter().zip(&summaries),
     );
-
+    let mut json = base.clone();
+    json["computed"] = json!(ctx.computed());
+    json["loaded"] = json!(ctx.loaded());
+    json["claims"] = json!(claims);
+    let figures = vec![format!("{FIGURE}.png")];
     if let Some(out) = &opts.out {
         let config = Config {
             opts,
@@ -408,10 +420,37 @@ pub fn cartpole(opts: &CartpoleOptions) -> Result<CartpoleResult, CliError> {
             task: &task,
             runners: &runners,
         };
-        write_outputs(out, &json, &runs, &summaries, &config)?;
+        let outputs = Outputs {
+            base: &base,
+            runs: &runs,
+            summaries: &summaries,
+            claims: &claims,
+            config: &config,
+        };
+        write_outputs(out, &outputs, &ctx, clock.elapsed().as_secs_f64())?;
         summary["out"] = json!(out.display().to_string());
+        json["out"] = json!(out.display().to_string());
     }
-    Ok(CartpoleResult { json, summary })
+    summary["computed"] = json!(ctx.computed());
+    summary["loaded"] = json!(ctx.loaded());
+    summary["claims"] = Value::Object(
+        claims
+            .iter()
+            .map(|c| (c.claim.clone(), json!(c.verdict.to_string())))
+            .collect(),
+    );
+    Ok(Outcome {
+        experiment: EXPERIMENT,
+        json,
+        summary,
+        claims,
+        figures: if opts.out.is_some() {
+            figures
+        } else {
+            Vec::new()
+        },
+        complete: true,
+    })
 }
 
 /// The reference controller's episode on `plant`, as a record.
@@ -424,18 +463,209 @@ fn reference_description(plant: &CartPoleSwingUp) -> String {
     format!("{:?}", envs::ReferenceController::new(plant).gains())
 }
 
-/// Refuses an output path that exists and is not a folder (before any trial runs).
-fn check_out(out: &Path) -> Result<(), CliError> {
-    if out.exists() && !out.is_dir() {
-        return Err(CliError::Invalid {
-            name: "--out",
-            reason: format!("{} exists and is not a folder", out.display()),
-        });
-    }
-    Ok(())
+/// The MRF methods of a run with their ε and summaries.
+fn mrf_entries<'a>(runs: &'a [MethodRun], summaries: &'a [Summary]) -> Vec<MrfEntry<'a>> {
+    runs.iter()
+        .zip(summaries)
+        .filter_map(|(r, s)| {
+            r.name
+                .strip_prefix("mrf-eps-")
+                .and_then(|e| e.parse::<f64>().ok())
+                .map(|eps| MrfEntry {
+                    eps,
+                    name: &r.name,
+                    summary: s,
+                })
+        })
+        .collect()
 }
 
-/// What `config.toml` and `metrics.json` record of the run.
+/// The summary of the method `name`, when it was run.
+fn find<'a>(runs: &[MethodRun], summaries: &'a [Summary], name: &str) -> Option<&'a Summary> {
+    runs.iter()
+        .zip(summaries)
+        .find(|(r, _)| r.name == name)
+        .map(|(_, s)| s)
+}
+
+/// The paper's claims of §5.1 (Figure 1) next to this run's numbers (module docs), each
+/// verdict by the rule of [`crate::experiment`].
+fn claims(
+    opts: &CartpoleOptions,
+    trials: usize,
+    runs: &[MethodRun],
+    summaries: &[Summary],
+) -> Vec<Claim> {
+    let mrf = mrf_entries(runs, summaries);
+    let source = "§5.1, Figure 1";
+    let one_trial = trials < 2;
+    let claim = |source: &str, claim: &str, measured: String, verdict: Verdict| Claim {
+        source: source.to_string(),
+        claim: claim.to_string(),
+        measured: if one_trial {
+            format!("{measured} (one trial: no standard error, so no verdict)")
+        } else {
+            measured
+        },
+        verdict: if one_trial {
+            Verdict::Inconclusive
+        } else {
+            verdict
+        },
+    };
+    let mut out = Vec::new();
+
+    // (a) The MRF prior against λ = 0, every ε on the AUC.
+    let text = "Algorithm 1 with the MRF prior learns faster (area under the curve) than the \
+                same search with λ = 0, which samples by the estimated values alone.";
+    out.push(match (find(runs, summaries, "values-only"), mrf.is_empty()) {
+        (Some(base), false) => {
+            let cs: Vec<(f64, Comparison)> = mrf
+                .iter()
+                .map(|m| {
+                    (
+                        m.eps,
+                        compare_trials(m.summary, base, Statistic::Auc, true),
+                    )
+                })
+                .collect();
+            let faster = cs.iter().filter(|(_, c)| c.verdict == 1).count();
+            let slower = cs.iter().filter(|(_, c)| c.verdict == -1).count();
+            let listing: Vec<String> = cs
+                .iter()
+                .map(|(e, c)| format!("ε = {e}: Δ AUC {}", fmt_diff(c, 3)))
+                .collect();
+            let verdict = if faster == cs.len() {
+                Verdict::Reproduced
+            } else if faster == 0 && slower > 0 {
+                Verdict::NotReproduced
+            } else {
+                Verdict::Inconclusive
+            };
+            claim(
+                source,
+                text,
+                format!(
+                    "Against values-only (AUC {}): {}; {faster} of {} ε clearly faster, {slower} \
+                     clearly slower.",
+                    fmt_ms(&base.auc, 3),
+                    listing.join("; "),
+                    cs.len()
+                ),
+                verdict,
+            )
+        }
+        (None, _) => claim(
+            source,
+            text,
+            "values-only (λ = 0) was not run (--methods).".into(),
+            Verdict::Inconclusive,
+        ),
+        (_, true) => claim(
+            source,
+            text,
+            "No MRF method was run (--methods).".into(),
+            Verdict::Inconclusive,
+        ),
+    });
+
+    // (b) The smaller ε, the faster.
+    let text = "The smaller ε, the faster Algorithm 1 learns.";
+    out.push(match experiment::eps_ordering(&mrf, true) {
+        Some(o) => claim(
+            source,
+            text,
+            format!(
+                "In increasing ε: {}. {} of the {} steps between neighbouring ε are clear \
+                 differences the claimed way, {} the other way.",
+                o.listing, o.clear, o.steps, o.against
+            ),
+            o.verdict(),
+        ),
+        None => claim(
+            source,
+            text,
+            format!("Needs at least two ε values; this run has {}.", mrf.len()),
+            Verdict::Inconclusive,
+        ),
+    });
+
+    // (c) The swing-up is learned: the best ε's final level against our level.
+    let text = "The swing-up is learned: Algorithm 1's curves in Figure 1 rise to a high reward \
+                per step. The paper gives no number; the level 0.5 reward per step (issue 5's \
+                target) is ours.";
+    let best_final = mrf.iter().max_by(|a, b| {
+        a.summary
+            .final_level
+            .mean
+            .total_cmp(&b.summary.final_level.mean)
+    });
+    out.push(match best_final {
+        Some(best) => {
+            let c = experiment::compare_level(&best.summary.final_level, TARGET_LEVEL, true);
+            claim(
+                &format!("{source} (the level is ours)"),
+                text,
+                format!(
+                    "The best ε by final level, {}, ends at {} reward per step (mean of the last \
+                     {} episodes of {}, `{}` plant); against {TARGET_LEVEL}: {}.",
+                    best.name,
+                    fmt_ms(&best.summary.final_level, 3),
+                    best.summary.final_episodes,
+                    opts.episodes,
+                    opts.variant.name(),
+                    fmt_diff(&c, 3)
+                ),
+                verdict_of(&c),
+            )
+        }
+        None => claim(
+            source,
+            text,
+            "No MRF method was run (--methods).".into(),
+            Verdict::Inconclusive,
+        ),
+    });
+
+    // (d) Against the cross-entropy method (our baseline).
+    let text = "Algorithm 1 (the best ε by AUC) learns faster than the cross-entropy method.";
+    let ours = "our baseline (not in the paper)";
+    out.push(
+        match (
+            find(runs, summaries, "cem"),
+            experiment::best_by_auc(&mrf, true),
+        ) {
+            (Some(cem), Some(best)) => {
+                let c = compare_trials(best.summary, cem, Statistic::Auc, true);
+                claim(
+                    ours,
+                    text,
+                    format!(
+                        "{} (AUC {}) against cem (AUC {}): Δ AUC {}; the best of {} ε is picked \
+                         after the fact, which flatters it.",
+                        best.name,
+                        fmt_ms(&best.summary.auc, 3),
+                        fmt_ms(&cem.auc, 3),
+                        fmt_diff(&c, 3),
+                        mrf.len()
+                    ),
+                    verdict_of(&c),
+                )
+            }
+            _ => claim(
+                ours,
+                text,
+                "cem or the MRF methods were not run (--methods).".into(),
+                Verdict::Inconclusive,
+            ),
+        },
+    );
+    out
+}
+
+/// What `parameters.toml` and the `"parameters"` of `metrics.json` record of the run: every
+/// parameter of the plant, the task and each method (deterministic: no command line, no
+/// timing).
 struct Config<'a> {
     opts: &'a CartpoleOptions,
     trials: usize,
@@ -514,93 +744,86 @@ impl Config<'_> {
                 TomlValue::Int(experiment::REACH_WINDOW as u64),
             ),
             ("reach_levels", TomlValue::Floats(REACH_LEVELS.to_vec())),
+            ("target_level", TomlValue::Float(TARGET_LEVEL)),
         ]
     }
 
-    fn toml(&self) -> String {
-        let method_entries: Vec<(&str, TomlValue)> = self
-            .runners
+    fn method_entries(&self) -> Vec<(&str, TomlValue)> {
+        self.runners
             .iter()
             .map(|(name, _, hyper)| (name.as_str(), TomlValue::Str(hyper.clone())))
-            .collect();
+            .collect()
+    }
+
+    /// `parameters.toml`.
+    fn toml(&self) -> String {
         experiment::toml_document(
             &format!(
-                "mfp cartpole: every parameter of this run.\ncommand: {}\nmfp {}",
-                command_line(),
+                "mfp cartpole: every parameter of this run (the plant, the task, each method's \
+                 hyper-parameters).\nThe run's config, readable back with --config, is \
+                 config.toml.\nmfp {}",
                 env!("CARGO_PKG_VERSION")
             ),
             &[
                 ("run", self.run_entries()),
                 ("plant", self.plant_entries()),
                 ("task", self.task_entries()),
-                ("methods", method_entries),
+                ("methods", self.method_entries()),
             ],
         )
     }
 
+    /// The `"parameters"` of `metrics.json`.
     fn json(&self) -> Value {
-        let entries = |v: Vec<(&str, TomlValue)>| -> Value {
-            let mut m = Map::new();
-            for (k, t) in v {
-                let j = match t {
-                    TomlValue::Int(i) => json!(i),
-                    TomlValue::Float(f) => json!(f),
-                    TomlValue::Str(s) => json!(s),
-                    TomlValue::Bool(b) => json!(b),
-                    TomlValue::Floats(f) => json!(f),
-                    TomlValue::Strs(s) => json!(s),
-                };
-                m.insert(k.to_string(), j);
-            }
-            Value::Object(m)
-        };
-        let methods: Map<String, Value> = self
-            .runners
-            .iter()
-            .map(|(n, _, h)| (n.clone(), json!(h)))
-            .collect();
         json!({
-            "run": entries(self.run_entries()),
-            "plant": entries(self.plant_entries()),
-            "task": entries(self.task_entries()),
-            "methods": methods,
-            "command": command_line(),
+            "run": experiment::toml_entries_json(&self.run_entries()),
+            "plant": experiment::toml_entries_json(&self.plant_entries()),
+            "task": experiment::toml_entries_json(&self.task_entries()),
+            "methods": experiment::toml_entries_json(&self.method_entries()),
         })
     }
 }
 
+/// What `--out` writes from.
+struct Outputs<'a> {
+    /// The `--json` object without the counts of this invocation.
+    base: &'a Value,
+    runs: &'a [MethodRun],
+    summaries: &'a [Summary],
+    claims: &'a [Claim],
+    config: &'a Config<'a>,
+}
+
+/// `metrics.json`, `figure1.{svg,png}`, `parameters.toml`, `timings.json` and `report.md`
+/// (module docs); `config.toml` is written when the run opens.
 fn write_outputs(
     out: &Path,
-    json: &Value,
-    runs: &[MethodRun],
-    summaries: &[Summary],
-    config: &Config<'_>,
+    o: &Outputs<'_>,
+    ctx: &RunContext,
+    wall_seconds: f64,
 ) -> Result<(), CliError> {
-    std::fs::create_dir_all(out).map_err(|source| CliError::Io {
-        path: out.to_path_buf(),
-        source,
-    })?;
-    let mut metrics = json.clone();
+    let mut metrics = o.base.clone();
     let mut sums = Map::new();
-    for (r, s) in runs.iter().zip(summaries) {
+    for (r, s) in o.runs.iter().zip(o.summaries) {
         sums.insert(r.name.clone(), s.to_json());
     }
     metrics["summaries"] = Value::Object(sums);
-    metrics["config"] = config.json();
+    metrics["claims"] = json!(o.claims);
+    metrics["parameters"] = o.config.json();
     metrics["versions"] = versions();
     write_json(&out.join("metrics.json"), &metrics)?;
 
     let mut chart = Chart::new(
         format!(
             "Cart-pole swing-up ({} friction, {} policy): {} trials, mean ± 1 s.e.",
-            config.opts.variant.name(),
-            config.opts.policy.name(),
-            config.trials
+            o.config.opts.variant.name(),
+            o.config.opts.policy.name(),
+            o.config.trials
         ),
         "episode",
         "average reward per time step",
     );
-    for r in runs {
+    for r in o.runs {
         chart = chart.with_series(Series::new(
             r.name.clone(),
             r.curve.episodes.iter().map(|&k| (k + 1) as f64).collect(),
@@ -608,19 +831,24 @@ fn write_outputs(
             r.curve.stderr.clone(),
         ));
     }
-    chart.write(out, "figure1")?;
-    write_atomic(&out.join("config.toml"), config.toml().as_bytes())?;
+    chart.write(out, FIGURE)?;
+    let parameters = o.config.toml();
+    write_atomic(&out.join("parameters.toml"), parameters.as_bytes())?;
+    let runs: Vec<&MethodRun> = o.runs.iter().collect();
+    let timings = experiment::timings_json(ctx, wall_seconds, &runs);
+    write_json(&out.join("timings.json"), &timings)?;
     write_atomic(
         &out.join("report.md"),
-        report(runs, summaries, config).as_bytes(),
+        report(o, &parameters, wall_seconds, ctx).as_bytes(),
     )?;
     Ok(())
 }
 
 /// `report.md` (module docs).
-fn report(runs: &[MethodRun], summaries: &[Summary], config: &Config<'_>) -> String {
+fn report(o: &Outputs<'_>, parameters: &str, wall_seconds: f64, ctx: &RunContext) -> String {
     use std::fmt::Write as _;
-    let o = config.opts;
+    let (runs, summaries, config) = (o.runs, o.summaries, o.config);
+    let opts = config.opts;
     let p = config.plant.params();
     let mut md = String::new();
     let _ = writeln!(
@@ -629,33 +857,37 @@ fn report(runs: &[MethodRun], summaries: &[Summary], config: &Config<'_>) -> Str
          Command: `{}`\n\n\
          Plant: `{}` friction variant, {} N of friction, force bound {} N, {} steps of {} s; \
          policy class `{}`. {} trials of {} episodes per method, seed {}; ε values {}. \
-         Figure: `figure1.svg`, `figure1.png`; numbers: `metrics.json`; parameters: \
-         `config.toml`. Every method runs with its documented default hyper-parameters (listed \
-         in `config.toml`), the same for every ε but ε itself; none was tuned for this run.\n",
-        command_line(),
-        o.variant.name(),
+         Figure: `figure1.svg`, `figure1.png`; numbers: `metrics.json`; config (readable back \
+         with `--config`): `config.toml`; every parameter: `parameters.toml`; timings: \
+         `timings.json`. Every method runs with its documented default hyper-parameters \
+         (listed below), the same for every ε but ε itself; none was tuned for this run.\n",
+        experiment::command_line(),
+        opts.variant.name(),
         p.friction_force(),
         p.force_bound(),
         p.horizon(),
         p.dt(),
-        o.policy.name(),
+        opts.policy.name(),
         config.trials,
-        o.episodes,
-        o.seed,
-        o.eps
+        opts.episodes,
+        opts.seed,
+        opts.eps
             .iter()
             .map(|e| e.to_string())
             .collect::<Vec<_>>()
             .join(", ")
     );
+    let _ = writeln!(md, "![Figure 1](figure1.png)\n");
+    let _ = writeln!(md, "## Paper claims\n");
+    md.push_str(&experiment::claims_section(o.claims));
     let _ = writeln!(
         md,
-        "## Summaries\n\nFinal level: each trial's mean reward per step over its last {} \
+        "\n## Summaries\n\nFinal level: each trial's mean reward per step over its last {} \
          episodes; AUC: its mean over all episodes; both ± the standard error over trials. \
          Episodes to reach a level: the first episode at which the trailing mean over {} \
          episodes reaches it, over the trials that do (never: how many do not).\n",
         summaries.first().map_or(0, |s| s.final_episodes),
-        experiment::REACH_WINDOW.min(o.episodes)
+        experiment::REACH_WINDOW.min(opts.episodes)
     );
     let rows: Vec<Vec<String>> = runs
         .iter()
@@ -672,7 +904,6 @@ fn report(runs: &[MethodRun], summaries: &[Summary], config: &Config<'_>) -> Str
                 opt(s.discard_rate),
                 opt(s.acceptance),
                 s.kept_least_bad.to_string(),
-                format!("{:.1}", s.wall_seconds),
             ]);
             row
         })
@@ -683,31 +914,12 @@ fn report(runs: &[MethodRun], summaries: &[Summary], config: &Config<'_>) -> Str
         .collect();
     let mut heads = vec!["method", "final level", "AUC"];
     heads.extend(reach_heads.iter().map(String::as_str));
-    heads.extend(["discard rate", "acceptance", "kept least bad", "wall s"]);
+    heads.extend(["discard rate", "acceptance", "kept least bad"]);
     md.push_str(&markdown_table(&heads, &rows));
 
-    let mrf: Vec<MrfEntry<'_>> = runs
-        .iter()
-        .zip(summaries)
-        .filter_map(|(r, s)| {
-            r.name
-                .strip_prefix("mrf-eps-")
-                .and_then(|e| e.parse::<f64>().ok())
-                .map(|eps| MrfEntry {
-                    eps,
-                    name: &r.name,
-                    summary: s,
-                })
-        })
-        .collect();
-    let find = |name: &str| {
-        runs.iter()
-            .zip(summaries)
-            .find(|(r, _)| r.name == name)
-            .map(|(_, s)| s)
-    };
+    let mrf = mrf_entries(runs, summaries);
     let _ = writeln!(md, "\n## Did the MRF prior help?\n");
-    match find("values-only") {
+    match find(runs, summaries, "values-only") {
         Some(base) => md.push_str(&experiment::prior_section(
             &mrf,
             ("values-only", base),
@@ -721,10 +933,7 @@ fn report(runs: &[MethodRun], summaries: &[Summary], config: &Config<'_>) -> Str
             );
         }
     }
-    if let Some(best) = mrf
-        .iter()
-        .max_by(|a, b| a.summary.auc.mean.total_cmp(&b.summary.auc.mean))
-    {
+    if let Some(best) = experiment::best_by_auc(&mrf, true) {
         let reached = best.summary.final_level.mean >= TARGET_LEVEL;
         let _ = writeln!(
             md,
@@ -734,12 +943,12 @@ fn report(runs: &[MethodRun], summaries: &[Summary], config: &Config<'_>) -> Str
             if reached { "is met" } else { "is not met" },
             best.name,
             fmt_ms(&best.summary.final_level, 3),
-            o.variant.name(),
-            o.episodes
+            opts.variant.name(),
+            opts.episodes
         );
     }
     let _ = writeln!(md, "\n## The reference controller\n");
-    match find("reference") {
+    match find(runs, summaries, "reference") {
         Some(r) => {
             let _ = writeln!(
                 md,
@@ -776,6 +985,8 @@ fn report(runs: &[MethodRun], summaries: &[Summary], config: &Config<'_>) -> Str
     }
     let _ = writeln!(md, "\n## The paper's claim: the smaller ε, the faster\n");
     md.push_str(&experiment::eps_claim_section(&mrf, true));
+    md.push_str(&experiment::timings_section(ctx, wall_seconds, runs));
+    let _ = writeln!(md, "\n## Parameters\n\n```toml\n{}```", parameters);
     md
 }
 

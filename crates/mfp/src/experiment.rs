@@ -1,16 +1,25 @@
 //! What the experiment drivers (`mfp cartpole`, `mfp gridworld`; DESIGN.md §6) share: running
-//! a method's trials in parallel with a progress bar, the per-method summaries of
-//! `metrics.json`, the learning-curve JSON of `--json`, and the pieces of `report.md` and
-//! `config.toml`.
+//! a method's trials in parallel with a progress bar, each trial stored as one unit of the run
+//! ([`crate::runs::RunContext::unit`]), the per-method summaries of `metrics.json`, the
+//! learning-curve JSON of `--json`, the comparisons behind the reports' verdicts and the
+//! paper's claims, and the pieces of `report.md` and `parameters.toml`.
 //!
 //! # Choices
-//! - **Trials.** Through [`policy_search::run_parallel`]: trial `i` is seeded by
-//!   `rl_core::episode_seed(seed, i)` for every method, so the methods of one run meet the same
-//!   trial seeds (common random numbers) and a run is bit-identical whatever the thread count.
-//! - **Progress.** One bar per method on stderr, counting executed episodes over all trials.
-//!   It is drawn only when stderr is a terminal, with or without `--json` (the JSON goes to
-//!   stdout, which the bar never touches); in tests, pipes and CI logs it is hidden, so logs
-//!   hold no control sequences.
+//! - **Trials.** Trial `i` of every method is seeded by `rl_core::episode_seed(seed, i)`, `i`
+//!   its global index in `0..trials` (as in [`policy_search::run_parallel`]), so the methods of
+//!   one run meet the same trial seeds (common random numbers) and a run is bit-identical
+//!   whatever the thread count, the shard (`--shard I/N` runs the indices
+//!   [`crate::runs::RunContext::trials`] gives) or the order in which units finish. Each trial
+//!   is the unit `<method>/<i>` ([`run_units`]), stored as a [`TrialUnit`]: its episode records
+//!   and the seconds it took.
+//! - **Progress.** One bar per method on stderr, counting executed episodes over the trials
+//!   this invocation computes (a trial loaded from the run folder removes its episodes from the
+//!   bar's length). It is drawn only when stderr is a terminal, with or without `--json` (the
+//!   JSON goes to stdout, which the bar never touches); in tests, pipes and CI logs it is
+//!   hidden, so logs hold no control sequences.
+//! - **Timings** (the seconds of each trial, the wall time of the invocation) differ between
+//!   machines and runs: they go to `timings.json` and the report, never into `metrics.json`,
+//!   whose every number depends on the trial results and the config alone.
 //! - **Statistics** are [`policy_search::LearningCurve`]'s: the mean over trials of each
 //!   episode's value with its standard error `s/√n`; the *final level* is each trial's mean
 //!   over the last [`FINAL_EPISODES`] episodes (all of them in a shorter run), averaged over
@@ -28,22 +37,27 @@
 //!   spread that the shared grid or start puts into both. It counts as a difference when it
 //!   exceeds [`SIGNIFICANCE`] standard errors (about a 95 % two-sided normal interval), and is
 //!   reported as "no clear difference" otherwise. Runs with different numbers of trials fall
-//!   back to independent means, `√(se_a² + se_b²)` ([`compare`]). The reports phrase every
-//!   verdict from these numbers by that rule; nothing in them is written in advance.
+//!   back to independent means, `√(se_a² + se_b²)` ([`compare`]). The reports and the claims'
+//!   verdicts are phrased from these numbers by that rule; nothing in them is written in
+//!   advance.
 
 use std::fmt::Write as _;
 use std::io::IsTerminal as _;
+use std::ops::Range;
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use policy_search::{
-    EpisodeRecord, FnObserver, LearningCurve, MeanStderr, ReachSummary, SearchError,
-    SearchObserver, run_parallel,
+    EpisodeRecord, FnObserver, LearningCurve, MeanStderr, ReachSummary, SearchError, SearchObserver,
 };
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
 
 use crate::commands::{CliError, write_atomic};
+use crate::runs::{Claim, RunContext, Verdict};
 
 /// Episodes at the end of the budget whose mean is the final level.
 pub const FINAL_EPISODES: usize = 20;
@@ -58,8 +72,18 @@ impl From<SearchError> for CliError {
     }
 }
 
+/// One stored unit of a learning experiment: one trial of one method.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrialUnit {
+    /// The records of the trial's episodes, in order.
+    pub records: Vec<EpisodeRecord>,
+    /// Wall-clock seconds the trial took when it was computed (a timing: never in
+    /// `metrics.json`).
+    pub seconds: f64,
+}
+
 /// A method's trials: every executed episode's record, the learning curve of the chosen
-/// per-episode value, and the wall time.
+/// per-episode value, and the timings.
 #[derive(Debug, Clone)]
 pub struct MethodRun {
     /// The method's name in JSON and reports.
@@ -68,8 +92,51 @@ pub struct MethodRun {
     pub records: Vec<Vec<EpisodeRecord>>,
     /// Mean ± standard error over trials of the per-episode value.
     pub curve: LearningCurve,
-    /// Wall-clock seconds of all trials together.
-    pub wall_seconds: f64,
+    /// Per trial, the seconds it took when it was computed (perhaps by another invocation:
+    /// an earlier run resumed, or a shard).
+    pub trial_seconds: Vec<f64>,
+}
+
+impl MethodRun {
+    /// The method's run from its trials' units: the curve of `value` over the records.
+    /// Errors: no trial, a trial with another number of episodes than `episodes`, a record
+    /// without the value.
+    pub fn from_units<V>(
+        name: &str,
+        units: Vec<TrialUnit>,
+        episodes: usize,
+        value: V,
+    ) -> Result<MethodRun, CliError>
+    where
+        V: Fn(&EpisodeRecord) -> Option<f64>,
+    {
+        let mut series = Vec::with_capacity(units.len());
+        for (t, u) in units.iter().enumerate() {
+            if u.records.len() != episodes {
+                return Err(
+                    SearchError::len("episodes in a trial", episodes, u.records.len()).into(),
+                );
+            }
+            let s: Option<Vec<f64>> = u.records.iter().map(&value).collect();
+            series.push(s.ok_or_else(|| CliError::Invalid {
+                name: "method",
+                reason: format!("{name}: trial {t} has an episode without the curve's value"),
+            })?);
+        }
+        let curve = LearningCurve::from_trials(&series)?;
+        let (records, trial_seconds) = units.into_iter().map(|u| (u.records, u.seconds)).unzip();
+        Ok(MethodRun {
+            name: name.to_string(),
+            curve,
+            records,
+            trial_seconds,
+        })
+    }
+
+    /// The seconds of all its trials together.
+    pub fn seconds(&self) -> f64 {
+        self.trial_seconds.iter().sum()
+    }
 }
 
 /// A progress bar on stderr counting `total` episodes, drawn only when stderr is a terminal
@@ -88,14 +155,57 @@ pub fn progress_bar(label: &str, total: u64) -> ProgressBar {
         .with_prefix(label.to_string())
 }
 
-/// Runs `trials` trials of `episodes` episodes in parallel with a progress bar: trial `i` is
-/// `trial(i, seed_i, observer)` with `seed_i = rl_core::episode_seed(seed, i)` (module docs).
+/// The trials `trials` (global indices) of the method `name`, in parallel, each the unit
+/// `<name>/<i>` of `ctx`: loaded when it is stored and the run resumes or merges, computed
+/// otherwise as `trial(i, seed_i, observer)` with `seed_i = rl_core::episode_seed(seed, i)`
+/// (module docs). Returns the units in trial order, or the error of the lowest-numbered
+/// failing trial.
+pub fn run_units<F>(
+    ctx: &RunContext,
+    name: &str,
+    trials: Range<usize>,
+    episodes: usize,
+    seed: u64,
+    trial: F,
+) -> Result<Vec<TrialUnit>, CliError>
+where
+    F: Fn(usize, u64, &mut dyn SearchObserver) -> Result<Vec<EpisodeRecord>, SearchError> + Sync,
+{
+    let bar = progress_bar(name, trials.len().saturating_mul(episodes) as u64);
+    let results: Vec<Result<TrialUnit, CliError>> = trials
+        .into_par_iter()
+        .map(|i| {
+            let computed = AtomicBool::new(false);
+            let unit = ctx.unit(&format!("{name}/{i}"), || {
+                computed.store(true, Ordering::Relaxed);
+                let start = Instant::now();
+                let mut observer = FnObserver(|_: &EpisodeRecord| bar.inc(1));
+                let records = trial(i, rl_core::episode_seed(seed, i as u64), &mut observer)?;
+                Ok(TrialUnit {
+                    records,
+                    seconds: start.elapsed().as_secs_f64(),
+                })
+            });
+            if !computed.load(Ordering::Relaxed) {
+                // Loaded: its episodes are no work of this invocation.
+                bar.dec_length(episodes as u64);
+            }
+            unit
+        })
+        .collect();
+    bar.finish_and_clear();
+    results.into_iter().collect()
+}
+
+/// [`run_units`] then [`MethodRun::from_units`]: the method's run over the trials `trials`.
 /// `value` picks the value of the learning curve from each record (the reward per step, the
 /// regret). Errors: a failing trial (the lowest-numbered), a trial with the wrong number of
 /// episodes, a record without the value.
+#[allow(clippy::too_many_arguments)]
 pub fn run_method<F, V>(
+    ctx: &RunContext,
     name: &str,
-    trials: usize,
+    trials: Range<usize>,
     episodes: usize,
     seed: u64,
     value: V,
@@ -105,31 +215,8 @@ where
     F: Fn(usize, u64, &mut dyn SearchObserver) -> Result<Vec<EpisodeRecord>, SearchError> + Sync,
     V: Fn(&EpisodeRecord) -> Option<f64>,
 {
-    let bar = progress_bar(name, trials.saturating_mul(episodes) as u64);
-    let start = Instant::now();
-    let records = run_parallel(trials, seed, |i, s| {
-        let mut observer = FnObserver(|_: &EpisodeRecord| bar.inc(1));
-        trial(i, s, &mut observer)
-    })?;
-    let wall_seconds = start.elapsed().as_secs_f64();
-    bar.finish_and_clear();
-    let mut series = Vec::with_capacity(records.len());
-    for (t, rs) in records.iter().enumerate() {
-        if rs.len() != episodes {
-            return Err(SearchError::len("episodes in a trial", episodes, rs.len()).into());
-        }
-        let s: Option<Vec<f64>> = rs.iter().map(&value).collect();
-        series.push(s.ok_or_else(|| CliError::Invalid {
-            name: "method",
-            reason: format!("{name}: trial {t} has an episode without the curve's value"),
-        })?);
-    }
-    Ok(MethodRun {
-        name: name.to_string(),
-        curve: LearningCurve::from_trials(&series)?,
-        records,
-        wall_seconds,
-    })
+    let units = run_units(ctx, name, trials, episodes, seed, trial)?;
+    MethodRun::from_units(name, units, episodes, value)
 }
 
 /// The summaries of one method (module docs).
@@ -149,8 +236,6 @@ pub struct Summary {
     pub acceptance: Option<f64>,
     /// Episodes in which every candidate failed the Bellman-error test.
     pub kept_least_bad: usize,
-    /// Wall-clock seconds of the method's trials.
-    pub wall_seconds: f64,
     /// Each trial's mean over all episodes (the values behind `auc`).
     pub auc_per_trial: Vec<f64>,
     /// Each trial's mean over the last `final_episodes` (the values behind `final_level`).
@@ -210,7 +295,6 @@ pub fn summarise(
         discard_rate: (candidates > 0).then(|| discarded as f64 / candidates as f64),
         acceptance: (!acc.is_empty()).then(|| acc.iter().sum::<f64>() / acc.len() as f64),
         kept_least_bad: all().filter(|r| r.kept_least_bad).count(),
-        wall_seconds: run.wall_seconds,
     })
 }
 
@@ -243,7 +327,6 @@ impl Summary {
             "discard_rate": self.discard_rate,
             "acceptance": self.acceptance,
             "kept_least_bad": self.kept_least_bad,
-            "wall_seconds": self.wall_seconds,
         })
     }
 }
@@ -339,7 +422,8 @@ fn verdict(diff: f64, stderr: f64, higher_is_better: bool) -> Comparison {
 }
 
 /// The short summary printed without `--json`: per method its final level (under
-/// `final_key`) and AUC with `digits` decimals and its wall seconds, in the object `key`.
+/// `final_key`) and AUC with `digits` decimals and the seconds of its trials (a timing, for
+/// the reader only), in the object `key`.
 pub fn human_summary<'a>(
     experiment: &str,
     trials: usize,
@@ -355,8 +439,8 @@ pub fn human_summary<'a>(
         entry.insert(final_key.into(), json!(fmt_ms(&s.final_level, digits)));
         entry.insert("auc".into(), json!(fmt_ms(&s.auc, digits)));
         entry.insert(
-            "wall_seconds".into(),
-            json!((s.wall_seconds * 10.0).round() / 10.0),
+            "trial_seconds".into(),
+            json!((r.seconds() * 10.0).round() / 10.0),
         );
         methods.insert(r.name.clone(), Value::Object(entry));
     }
@@ -365,6 +449,27 @@ pub fn human_summary<'a>(
         "trials": trials,
         "episodes": episodes,
         key: Value::Object(methods),
+    })
+}
+
+/// `timings.json`'s object (module docs): the invocation's wall seconds, the units it
+/// computed and loaded, and per method the seconds of each trial.
+pub fn timings_json(ctx: &RunContext, wall_seconds: f64, runs: &[&MethodRun]) -> Value {
+    let methods: Map<String, Value> = runs
+        .iter()
+        .map(|r| {
+            (
+                r.name.clone(),
+                json!({"seconds": r.seconds(), "trial_seconds": r.trial_seconds}),
+            )
+        })
+        .collect();
+    json!({
+        "command": command_line(),
+        "wall_seconds": wall_seconds,
+        "computed": ctx.computed(),
+        "loaded": ctx.loaded(),
+        "methods": methods,
     })
 }
 
@@ -430,13 +535,63 @@ pub fn command_line() -> String {
         .join(" ")
 }
 
-/// The versions that identify the code without git: the `mfp` crate's version (shared by the
-/// workspace) and the minimum Rust version it builds with.
+/// The versions that identify the code: the `mfp` crate's version (shared by the workspace),
+/// the minimum Rust version it builds with, the compiler that built this binary and the git
+/// commit it was built from (`unknown` outside a checkout; build.rs).
 pub fn versions() -> Value {
     json!({
         "mfp": env!("CARGO_PKG_VERSION"),
         "rust_version": env!("CARGO_PKG_RUST_VERSION"),
+        "rustc": env!("MFP_RUSTC_VERSION"),
+        "commit": env!("MFP_GIT_COMMIT"),
     })
+}
+
+/// The report's "Timings" section: this invocation's wall seconds, the units it computed and
+/// loaded, and per method the seconds of its trials (summed over trials, as each was computed,
+/// perhaps by an earlier invocation or another shard).
+pub fn timings_section(ctx: &RunContext, wall_seconds: f64, runs: &[MethodRun]) -> String {
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "\n## Timings\n\nThis invocation: {wall_seconds:.1} s of wall time; {} trials computed, \
+         {} loaded from the run folder (`timings.json` has every trial's seconds).\n",
+        ctx.computed(),
+        ctx.loaded()
+    );
+    let rows: Vec<Vec<String>> = runs
+        .iter()
+        .map(|r| {
+            vec![
+                format!("`{}`", r.name),
+                format!("{:.1}", r.seconds()),
+                format!("{:.2}", r.seconds() / r.trial_seconds.len().max(1) as f64),
+            ]
+        })
+        .collect();
+    out.push_str(&markdown_table(
+        &["method", "trial seconds (sum)", "per trial"],
+        &rows,
+    ));
+    out
+}
+
+/// The entries of a `parameters.toml` section as a JSON object (the `"parameters"` of
+/// `metrics.json`).
+pub fn toml_entries_json(entries: &[(&str, TomlValue)]) -> Value {
+    let mut m = Map::new();
+    for (k, t) in entries {
+        let j = match t {
+            TomlValue::Int(i) => json!(i),
+            TomlValue::Float(f) => json!(f),
+            TomlValue::Str(s) => json!(s),
+            TomlValue::Bool(b) => json!(b),
+            TomlValue::Floats(f) => json!(f),
+            TomlValue::Strs(s) => json!(s),
+        };
+        m.insert((*k).to_string(), j);
+    }
+    Value::Object(m)
 }
 
 /// A value of `config.toml`.
@@ -606,8 +761,8 @@ fn verdict_word(c: &Comparison, better: &str, worse: &str) -> String {
     }
 }
 
-/// `+d ± se, z s.e.`
-fn fmt_diff(c: &Comparison, d: usize) -> String {
+/// A comparison as `+d ± se, z s.e.` with `d` decimals.
+pub fn fmt_diff(c: &Comparison, d: usize) -> String {
     let z = if c.z.is_finite() {
         format!("{:.1}", c.z)
     } else {
@@ -701,19 +856,43 @@ pub fn prior_section(
     out
 }
 
-/// The report's check of the paper's claim that the smaller ε, the faster: the MRF methods in
-/// increasing ε with their AUCs, whether the AUC is monotone in the claimed direction, and
-/// whether each step between neighbouring ε values is a clear difference
-/// ([`compare_trials`], paired by trial).
-pub fn eps_claim_section(mrf: &[MrfEntry<'_>], higher_is_better: bool) -> String {
-    let mut out = String::new();
+/// How the AUC of the MRF methods orders with ε, for the paper's claim that the smaller ε,
+/// the faster (§5.1): each step compares one ε with the next larger one, paired by trial
+/// ([`compare_trials`]); "better" means the smaller ε is faster, as claimed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpsOrdering {
+    /// `ε = e: AUC m ± s` in increasing ε, joined by `; `.
+    pub listing: String,
+    /// The steps between neighbouring ε values.
+    pub steps: usize,
+    /// Steps that are a clear difference in the claimed direction.
+    pub clear: usize,
+    /// Steps that are a clear difference against it.
+    pub against: usize,
+    /// Whether every step goes the claimed way (ties allowed).
+    pub monotone: bool,
+}
+
+impl EpsOrdering {
+    /// The claim's verdict by the rule of the module docs: reproduced when the order agrees and
+    /// every step is a clear difference, not reproduced when a step goes clearly the other
+    /// way, inconclusive otherwise.
+    pub fn verdict(&self) -> Verdict {
+        if self.monotone && self.clear == self.steps {
+            Verdict::Reproduced
+        } else if self.against > 0 {
+            Verdict::NotReproduced
+        } else {
+            Verdict::Inconclusive
+        }
+    }
+}
+
+/// The ordering of the MRF methods' AUC in ε ([`EpsOrdering`]); `None` with fewer than two
+/// ε values.
+pub fn eps_ordering(mrf: &[MrfEntry<'_>], higher_is_better: bool) -> Option<EpsOrdering> {
     if mrf.len() < 2 {
-        let _ = writeln!(
-            out,
-            "The claim needs at least two ε values; this run has {}.",
-            mrf.len()
-        );
-        return out;
+        return None;
     }
     let mut sorted: Vec<MrfEntry<'_>> = mrf.to_vec();
     sorted.sort_by(|a, b| a.eps.total_cmp(&b.eps));
@@ -721,6 +900,33 @@ pub fn eps_claim_section(mrf: &[MrfEntry<'_>], higher_is_better: bool) -> String
         .iter()
         .map(|m| format!("ε = {}: AUC {}", m.eps, fmt_ms(&m.summary.auc, 3)))
         .collect();
+    let steps: Vec<Comparison> = sorted
+        .windows(2)
+        .map(|w| compare_trials(w[0].summary, w[1].summary, Statistic::Auc, higher_is_better))
+        .collect();
+    let sign = if higher_is_better { 1.0 } else { -1.0 };
+    Some(EpsOrdering {
+        listing: listing.join("; "),
+        steps: steps.len(),
+        clear: steps.iter().filter(|c| c.verdict == 1).count(),
+        against: steps.iter().filter(|c| c.verdict == -1).count(),
+        monotone: steps.iter().all(|c| sign * c.diff >= 0.0),
+    })
+}
+
+/// The report's check of the paper's claim that the smaller ε, the faster: the MRF methods in
+/// increasing ε with their AUCs, whether the AUC is monotone in the claimed direction, and
+/// whether each step between neighbouring ε values is a clear difference ([`eps_ordering`]).
+pub fn eps_claim_section(mrf: &[MrfEntry<'_>], higher_is_better: bool) -> String {
+    let mut out = String::new();
+    let Some(o) = eps_ordering(mrf, higher_is_better) else {
+        let _ = writeln!(
+            out,
+            "The claim needs at least two ε values; this run has {}.",
+            mrf.len()
+        );
+        return out;
+    };
     let _ = writeln!(
         out,
         "Learning speed is measured by the AUC (the mean of the curve over the budget; {}). \
@@ -730,28 +936,18 @@ pub fn eps_claim_section(mrf: &[MrfEntry<'_>], higher_is_better: bool) -> String
         } else {
             "lower is faster"
         },
-        listing.join("; ")
+        o.listing
     );
-    // Step k compares the smaller ε with the next larger one: "better" means the smaller ε
-    // is faster, as claimed.
-    let steps: Vec<Comparison> = sorted
-        .windows(2)
-        .map(|w| compare_trials(w[0].summary, w[1].summary, Statistic::Auc, higher_is_better))
-        .collect();
-    let sign = if higher_is_better { 1.0 } else { -1.0 };
-    let monotone = steps.iter().all(|c| sign * c.diff >= 0.0);
-    let n = steps.len();
-    let clear = steps.iter().filter(|c| c.verdict == 1).count();
-    let against = steps.iter().filter(|c| c.verdict == -1).count();
-    let verdict = if monotone && clear == n {
+    let (n, clear, against) = (o.steps, o.clear, o.against);
+    let verdict = if o.monotone && clear == n {
         "The measured ordering agrees with the claim, and every step between neighbouring ε \
          values is a clear difference."
             .to_string()
-    } else if monotone && clear == 0 {
+    } else if o.monotone && clear == 0 {
         "No step between neighbouring ε values is a clear difference: the measurements neither \
          support nor contradict the claim."
             .to_string()
-    } else if monotone {
+    } else if o.monotone {
         format!(
             "The measured ordering agrees with the claim, but only {clear} of the {n} steps \
              between neighbouring ε values are clear differences; the rest are within noise."
@@ -767,6 +963,57 @@ pub fn eps_claim_section(mrf: &[MrfEntry<'_>], higher_is_better: bool) -> String
             .to_string()
     };
     let _ = writeln!(out, "{verdict}");
+    out
+}
+
+/// The MRF method with the best AUC (the highest when `higher_is_better`, else the lowest).
+pub fn best_by_auc<'a>(mrf: &[MrfEntry<'a>], higher_is_better: bool) -> Option<MrfEntry<'a>> {
+    let sign = if higher_is_better { 1.0 } else { -1.0 };
+    mrf.iter()
+        .max_by(|a, b| (sign * a.summary.auc.mean).total_cmp(&(sign * b.summary.auc.mean)))
+        .copied()
+}
+
+/// A mean against a fixed level, by the rule of the module docs (the level has no error).
+pub fn compare_level(m: &MeanStderr, level: f64, higher_is_better: bool) -> Comparison {
+    verdict(m.mean - level, m.stderr, higher_is_better)
+}
+
+/// The verdict of a claim that "`a` is better than `b`" from their comparison: reproduced when
+/// `a` is clearly better, not reproduced when clearly worse, inconclusive within noise.
+pub fn verdict_of(c: &Comparison) -> Verdict {
+    match c.verdict {
+        1 => Verdict::Reproduced,
+        -1 => Verdict::NotReproduced,
+        _ => Verdict::Inconclusive,
+    }
+}
+
+/// The report's "Paper claims" table: source, claim, our measurement, verdict.
+pub fn claims_section(claims: &[Claim]) -> String {
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "Every verdict is computed from this run's numbers: a difference counts when it \
+         exceeds {SIGNIFICANCE} standard errors (paired by trial where both sides have the same \
+         trials); within that, the claim is inconclusive.\n"
+    );
+    let cell = |s: &str| s.replace('|', "\\|").replace('\n', " ");
+    let rows: Vec<Vec<String>> = claims
+        .iter()
+        .map(|c| {
+            vec![
+                cell(&c.source),
+                cell(&c.claim),
+                cell(&c.measured),
+                format!("**{}**", c.verdict),
+            ]
+        })
+        .collect();
+    out.push_str(&markdown_table(
+        &["source", "paper claim", "our measurement", "verdict"],
+        &rows,
+    ));
     out
 }
 
@@ -857,7 +1104,8 @@ mod tests {
             }
             Ok(out)
         };
-        let run = run_method("toy", 2, 4, 7, |r| Some(r.reward_per_step), trial).unwrap();
+        let ctx = RunContext::ephemeral();
+        let run = run_method(&ctx, "toy", 0..2, 4, 7, |r| Some(r.reward_per_step), &trial).unwrap();
         // Trial 0: 0, .1, .2, .3; trial 1: .1, .2, .3, .4.
         assert_eq!(run.curve.len(), 4);
         assert!((run.curve.mean[0] - 0.05).abs() < 1e-12);
@@ -881,6 +1129,24 @@ mod tests {
         assert_eq!(j["toy"]["stderr"].as_array().unwrap().len(), 4);
     }
 
+    #[test]
+    fn trials_keep_the_seed_of_their_global_index() {
+        // A trial's only record carries its seed in `ret`: a slice of the trials meets the
+        // same seeds as the whole run, so shards merge into the unsharded run.
+        let trial = |_: usize, seed: u64, _: &mut dyn SearchObserver| {
+            Ok(vec![EpisodeRecord::new(0, seed as f64, 1, 1, false)])
+        };
+        let ctx = RunContext::ephemeral();
+        let seeds =
+            |u: Vec<TrialUnit>| -> Vec<f64> { u.iter().map(|u| u.records[0].ret).collect() };
+        let all = seeds(run_units(&ctx, "toy", 0..5, 1, 9, trial).unwrap());
+        let part = seeds(run_units(&ctx, "toy", 2..4, 1, 9, trial).unwrap());
+        assert_eq!(part, all[2..4]);
+        let want: Vec<f64> = (0..5).map(|i| rl_core::episode_seed(9, i) as f64).collect();
+        assert_eq!(all, want);
+        assert_eq!(ctx.computed(), 7);
+    }
+
     /// A summary whose AUC and final level have the given per-trial values.
     fn summary(auc: &[f64], final_level: &[f64]) -> Summary {
         Summary {
@@ -891,7 +1157,6 @@ mod tests {
             discard_rate: None,
             acceptance: None,
             kept_least_bad: 0,
-            wall_seconds: 0.0,
             auc_per_trial: auc.to_vec(),
             final_per_trial: final_level.to_vec(),
         }
@@ -989,7 +1254,8 @@ mod tests {
         let trial = |_: usize, _: u64, _: &mut dyn SearchObserver| {
             Ok(vec![EpisodeRecord::new(0, 1.0, 1, 1, false)])
         };
-        assert!(run_method("toy", 1, 1, 0, |r| r.regret, trial).is_err());
-        assert!(run_method("toy", 1, 2, 0, |r| Some(r.ret), trial).is_err());
+        let ctx = RunContext::ephemeral();
+        assert!(run_method(&ctx, "toy", 0..1, 1, 0, |r| r.regret, trial).is_err());
+        assert!(run_method(&ctx, "toy", 0..1, 2, 0, |r| Some(r.ret), trial).is_err());
     }
 }

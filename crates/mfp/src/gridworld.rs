@@ -25,15 +25,35 @@
 //!   [`policy_search::TabularSearchParams`]); 0.08 did best on its own 8 × 8 measurement and
 //!   0.06–0.1 is the range where it discards some but not all candidates.
 //!
+//! # Claims
+//! Our protocol's claims, checked on the run's numbers by the rule of [`crate::experiment`]
+//! (paired by trial, differences beyond [`crate::experiment::SIGNIFICANCE`] standard errors),
+//! into `Outcome::claims` and the report's "Paper claims" table: on the smooth family the MRF
+//! prior (the best ε by AUC) lowers the regret against λ = 0; on the non-smooth family it
+//! makes no clear difference or raises it. A run of one trial has no standard error: every
+//! claim is inconclusive.
+//!
+//! # Runs (`--out DIR`, `--shard`, `--resume`, `mfp merge`)
+//! Trial `i` of method `m` on family `f` is the unit `<f>/<m>/<i>` of the run
+//! ([`crate::runs`]), its payload the trial's episode records and seconds
+//! ([`crate::experiment::TrialUnit`]); only the trials of [`RunContext::trials`] are run, each
+//! with the seed (and so the grid) of its global index, so a sharded run merged is
+//! byte-identical to an unsharded one. A part writes its units, `manifest.json` and
+//! `config.toml` only.
+//!
 //! # Files (`--out DIR`)
-//! `metrics.json` (the `--json` object plus per-method summaries — final regret over the last
+//! `config.toml` (the canonical config, readable back with `--config`), `metrics.json` (the
+//! `--json` curves plus per-method summaries — final regret over the last
 //! [`crate::experiment::FINAL_EPISODES`] episodes, AUC, episodes to reach zero regret within
-//! 0.01 — the configuration and versions), `regret_<family>.svg` and `.png` per family,
-//! `config.toml` and `report.md` (final regret ± standard error per method and family,
-//! whether the prior helped, and the ε ordering, phrased by the rule of
-//! [`crate::experiment`]). Nothing is written when an argument is invalid.
+//! 0.01 — the claims, every parameter under `"parameters"` and the versions; nothing in it
+//! depends on the machine, the threads, the shards or the time), `parameters.toml`,
+//! `timings.json` (command line, wall time, units computed and loaded, each trial's seconds),
+//! `regret_<family>.svg` and `.png` per family, and `report.md` (the command, the claims,
+//! final regret ± standard error per method and family, whether the prior helped, the ε
+//! ordering, the timings and the parameters). Nothing is written when an argument is invalid.
 
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use envs::{GridFamily, GridFamilyParams, ValidGridFamilyParams};
 use policy_search::{SearchObserver, TabularMrfSearch, TabularSearchParams};
@@ -43,11 +63,15 @@ use serde_json::{Map, Value, json};
 
 use crate::commands::{CliError, write_atomic};
 use crate::experiment::{
-    self, MethodRun, MrfEntry, Summary, TomlValue, check_counts, check_eps, command_line,
-    curves_json, fmt_ms, fmt_reach, markdown_table, run_method, summarise, versions, write_json,
+    self, MethodRun, MrfEntry, Statistic, Summary, TomlValue, TrialUnit, check_counts, check_eps,
+    compare_trials, curves_json, fmt_diff, fmt_ms, fmt_reach, markdown_table, run_units, summarise,
+    verdict_of, versions, write_json,
 };
 use crate::plot::{Chart, Series};
+use crate::runs::{self, Claim, Outcome, RunArgs, RunContext, Verdict};
 
+/// The experiment's name in run folders and `mfp reproduce`.
+pub const EXPERIMENT: &str = "gridworld";
 /// Trials by default.
 pub const DEFAULT_TRIALS: usize = 10;
 /// Trials of `--full`.
@@ -157,7 +181,8 @@ impl Default for GridworldOptions {
     }
 }
 
-/// The result of `mfp gridworld`: the `--json` object and a compact summary.
+/// The result of the gridworld drivers before `--out` and the run flags: the `--json` object
+/// and a compact summary (what the inverse driver, [`crate::gridworld_irl`], returns).
 #[derive(Debug, Clone)]
 pub struct GridworldResult {
     /// `{"experiment", "trials", "episodes", "methods": {"<family>/<method>": {"episodes",
@@ -176,37 +201,47 @@ struct FamilyRuns {
     summaries: Vec<Summary>,
 }
 
-/// `mfp gridworld` with the run-control flags (crate::runs): the entry point of the command line
-/// and of `mfp reproduce`.
-pub fn run(
-    opts: &GridworldOptions,
-    args: &crate::runs::RunArgs,
-) -> Result<crate::runs::Outcome, CliError> {
-    if args.shard.is_some() || args.resume || args.merging {
-        return Err(CliError::Invalid {
-            name: "--shard",
-            reason: "this experiment does not store its trials yet".into(),
-        });
+impl FamilyRuns {
+    /// The MRF methods with their ε, names without the family and summaries, and the λ = 0
+    /// baseline.
+    fn entries<'a>(
+        &'a self,
+        names: &'a [String],
+    ) -> (Vec<MrfEntry<'a>>, Option<(&'a str, &'a Summary)>) {
+        let mut mrf = Vec::new();
+        let mut base = None;
+        for (((e, _), s), name) in self.runs.iter().zip(&self.summaries).zip(names) {
+            match e {
+                Some(eps) => mrf.push(MrfEntry {
+                    eps: *eps,
+                    name,
+                    summary: s,
+                }),
+                None => base = Some((name.as_str(), s)),
+            }
+        }
+        (mrf, base)
     }
+
+    /// The method names without the `<family>/` prefix.
+    fn short_names(&self) -> Vec<String> {
+        let prefix = format!("{}/", family_name(self.family));
+        self.runs
+            .iter()
+            .map(|(_, r)| r.name.strip_prefix(&prefix).unwrap_or(&r.name).to_string())
+            .collect()
+    }
+}
+
+/// `mfp gridworld` (module docs): the entry point of the command line and of `mfp reproduce`,
+/// with the run-control flags of [`crate::runs`]. With `--irl`, the inverse experiment
+/// ([`crate::gridworld_irl::run`]).
+pub fn run(opts: &GridworldOptions, args: &RunArgs) -> Result<Outcome, CliError> {
     if opts.irl {
         return crate::gridworld_irl::run(opts, args);
     }
-    let r = gridworld(opts)?;
-    Ok(crate::runs::Outcome {
-        experiment: "gridworld",
-        json: r.json,
-        summary: r.summary,
-        claims: Vec::new(),
-        figures: Vec::new(),
-        complete: true,
-    })
-}
-
-/// `mfp gridworld` (module docs).
-pub fn gridworld(opts: &GridworldOptions) -> Result<GridworldResult, CliError> {
-    if opts.irl {
-        return crate::gridworld_irl::gridworld_irl(opts);
-    }
+    let clock = Instant::now();
+    // Every check before the run folder is opened, so that bad input writes nothing.
     let trials = opts.trials.unwrap_or(if opts.full {
         FULL_TRIALS
     } else {
@@ -230,29 +265,27 @@ pub fn gridworld(opts: &GridworldOptions) -> Result<GridworldResult, CliError> {
         let hyper = format!("{p:?}");
         methods.push((e, TabularMrfSearch::new(p.check()?), hyper));
     }
-    if let Some(out) = &opts.out
-        && out.exists()
-        && !out.is_dir()
-    {
-        return Err(CliError::Invalid {
-            name: "--out",
-            reason: format!("{} exists and is not a folder", out.display()),
-        });
+    let config_text = runs::canonical_config(EXPERIMENT, opts);
+    let ctx = RunContext::open(EXPERIMENT, &config_text, opts.out.as_deref(), args)?;
+    if let Some(out) = &opts.out {
+        write_atomic(&out.join("config.toml"), config_text.as_bytes())?;
     }
 
     let episodes = opts.episodes;
-    let mut all: Vec<FamilyRuns> = Vec::new();
+    let range = ctx.trials(trials);
+    let mut units: Vec<Vec<(Option<f64>, String, Vec<TrialUnit>)>> = Vec::new();
     for (family, params) in &grids {
-        let mut runs = Vec::new();
+        let mut fam = Vec::new();
         for (e, search, _) in &methods {
             let label = format!("{}/{}", family_name(*family), search.name());
-            let run = run_method(
+            let u = run_units(
+                &ctx,
                 &label,
-                trials,
+                range.clone(),
                 episodes,
                 opts.seed,
-                |r| r.regret,
                 |_, seed, obs: &mut dyn SearchObserver| {
+                    // The grid of trial i: from the trial's seed, on a stream of its own.
                     let mut rng = ChaCha8Rng::seed_from_u64(seed);
                     rng.set_stream(GRID_STREAM);
                     let grid = params
@@ -261,8 +294,19 @@ pub fn gridworld(opts: &GridworldOptions) -> Result<GridworldResult, CliError> {
                     search.run_trial(grid.mdp(), &grid.kernel(), episodes, seed, obs)
                 },
             )?;
-            runs.push((*e, run));
+            fam.push((*e, label, u));
         }
+        units.push(fam);
+    }
+    if ctx.is_part() {
+        return Ok(ctx.part_outcome(EXPERIMENT, grids.len() * methods.len() * range.len()));
+    }
+    let mut all: Vec<FamilyRuns> = Vec::new();
+    for ((family, params), fam) in grids.iter().zip(units) {
+        let runs: Vec<(Option<f64>, MethodRun)> = fam
+            .into_iter()
+            .map(|(e, label, u)| Ok((e, MethodRun::from_units(&label, u, episodes, |r| r.regret)?)))
+            .collect::<Result<_, CliError>>()?;
         let summaries = runs
             .iter()
             .map(|(_, r)| summarise(r, &[REGRET_TOLERANCE], false))
@@ -274,13 +318,14 @@ pub fn gridworld(opts: &GridworldOptions) -> Result<GridworldResult, CliError> {
             summaries,
         });
     }
+    let claims = claims(opts, trials, &all);
 
     let flat: Vec<MethodRun> = all
         .iter()
         .flat_map(|f| f.runs.iter().map(|(_, r)| r.clone()))
         .collect();
-    let json = json!({
-        "experiment": "gridworld",
+    let base = json!({
+        "experiment": EXPERIMENT,
         "trials": trials,
         "episodes": episodes,
         "seed": opts.seed,
@@ -289,7 +334,7 @@ pub fn gridworld(opts: &GridworldOptions) -> Result<GridworldResult, CliError> {
         "methods": curves_json(&flat, "mean_regret"),
     });
     let mut summary = experiment::human_summary(
-        "gridworld",
+        EXPERIMENT,
         trials,
         episodes,
         "regret",
@@ -298,102 +343,258 @@ pub fn gridworld(opts: &GridworldOptions) -> Result<GridworldResult, CliError> {
         all.iter()
             .flat_map(|f| f.runs.iter().map(|(_, r)| r).zip(&f.summaries)),
     );
+    let mut json = base.clone();
+    json["computed"] = json!(ctx.computed());
+    json["loaded"] = json!(ctx.loaded());
+    json["claims"] = json!(claims);
+    let mut figures = Vec::new();
     if let Some(out) = &opts.out {
-        write_outputs(out, opts, trials, &json, &all, &methods)?;
+        let outputs = Outputs {
+            opts,
+            trials,
+            base: &base,
+            all: &all,
+            methods: &methods,
+            claims: &claims,
+        };
+        write_outputs(out, &outputs, &ctx, &flat, clock.elapsed().as_secs_f64())?;
+        figures = all
+            .iter()
+            .map(|f| format!("regret_{}.png", family_name(f.family)))
+            .collect();
         summary["out"] = json!(out.display().to_string());
+        json["out"] = json!(out.display().to_string());
     }
-    Ok(GridworldResult { json, summary })
+    summary["computed"] = json!(ctx.computed());
+    summary["loaded"] = json!(ctx.loaded());
+    summary["claims"] = Value::Object(
+        claims
+            .iter()
+            .map(|c| (c.claim.clone(), json!(c.verdict.to_string())))
+            .collect(),
+    );
+    Ok(Outcome {
+        experiment: EXPERIMENT,
+        json,
+        summary,
+        claims,
+        figures,
+        complete: true,
+    })
 }
 
-fn run_entries(opts: &GridworldOptions, trials: usize) -> Vec<(&'static str, TomlValue)> {
-    vec![
-        ("trials", TomlValue::Int(trials as u64)),
-        ("episodes", TomlValue::Int(opts.episodes as u64)),
-        ("seed", TomlValue::Int(opts.seed)),
-        ("eps", TomlValue::Floats(opts.eps.clone())),
-        ("size", TomlValue::Int(opts.size as u64)),
-        ("full", TomlValue::Bool(opts.full)),
-        (
-            "final_episodes",
-            TomlValue::Int(experiment::FINAL_EPISODES as u64),
-        ),
-        (
-            "reach_window",
-            TomlValue::Int(experiment::REACH_WINDOW as u64),
-        ),
-        ("regret_tolerance", TomlValue::Float(REGRET_TOLERANCE)),
-    ]
+/// The claims of our gridworld protocol (module docs) next to this run's numbers: on the
+/// smooth family the prior (best ε by AUC) lowers the regret against λ = 0; on the non-smooth
+/// family it makes no clear difference or hurts. Verdicts by the rule of
+/// [`crate::experiment`], paired by trial (every method meets the same grids).
+fn claims(opts: &GridworldOptions, trials: usize, all: &[FamilyRuns]) -> Vec<Claim> {
+    let source = "our protocol (DESIGN.md §5, Gridworlds)";
+    let mut out = Vec::new();
+    for family in [GridFamily::Smooth, GridFamily::Rough] {
+        let fname = family_name(family);
+        let smooth = family == GridFamily::Smooth;
+        let text = if smooth {
+            "On the smooth family the MRF prior (the best ε) lowers the regret against λ = 0."
+                .to_string()
+        } else {
+            "On the non-smooth family the MRF prior (the best ε) makes no clear difference to \
+             the regret against λ = 0, or raises it."
+                .to_string()
+        };
+        let claim = |measured: String, verdict: Verdict| Claim {
+            source: source.to_string(),
+            claim: text.clone(),
+            measured,
+            verdict,
+        };
+        let Some(f) = all.iter().find(|f| f.family == family) else {
+            out.push(claim(
+                format!("The {fname} family was not run (--family)."),
+                Verdict::Inconclusive,
+            ));
+            continue;
+        };
+        let names = f.short_names();
+        let (mrf, base) = f.entries(&names);
+        let (Some(best), Some((bname, base))) = (experiment::best_by_auc(&mrf, false), base) else {
+            out.push(claim(
+                "The MRF methods or values-only were not run.".into(),
+                Verdict::Inconclusive,
+            ));
+            continue;
+        };
+        let auc = compare_trials(best.summary, base, Statistic::Auc, false);
+        let fin = compare_trials(best.summary, base, Statistic::Final, false);
+        let mut measured = format!(
+            "{} (AUC regret {}) against {bname} ({}) on {trials} {side} × {side} grids: Δ AUC \
+             regret {}, Δ final regret {}; the best of {} ε is picked after the fact.",
+            best.name,
+            fmt_ms(&best.summary.auc, 4),
+            fmt_ms(&base.auc, 4),
+            fmt_diff(&auc, 4),
+            fmt_diff(&fin, 4),
+            mrf.len(),
+            side = opts.size,
+        );
+        let verdict = if trials < 2 {
+            measured.push_str(" One trial: no standard error, so no verdict.");
+            Verdict::Inconclusive
+        } else if smooth {
+            verdict_of(&auc)
+        } else if auc.verdict == 1 {
+            // The prior clearly lowers the regret where the claim says it should not.
+            Verdict::NotReproduced
+        } else {
+            if auc.verdict == 0 {
+                measured.push_str(&format!(
+                    " No clear difference, within the run's standard error of {:.4}.",
+                    auc.stderr
+                ));
+            }
+            Verdict::Reproduced
+        };
+        out.push(claim(measured, verdict));
+    }
+    out
 }
 
-fn family_entries(f: &FamilyRuns) -> Vec<(&'static str, TomlValue)> {
-    vec![
-        ("family", TomlValue::Str(family_name(f.family).into())),
-        ("params", TomlValue::Str(format!("{:?}", f.params.params()))),
-    ]
+/// What `--out` writes from.
+struct Outputs<'a> {
+    opts: &'a GridworldOptions,
+    trials: usize,
+    /// The `--json` object without the counts of this invocation.
+    base: &'a Value,
+    all: &'a [FamilyRuns],
+    methods: &'a [(Option<f64>, TabularMrfSearch, String)],
+    claims: &'a [Claim],
 }
 
+impl Outputs<'_> {
+    fn run_entries(&self) -> Vec<(&'static str, TomlValue)> {
+        let opts = self.opts;
+        vec![
+            ("trials", TomlValue::Int(self.trials as u64)),
+            ("episodes", TomlValue::Int(opts.episodes as u64)),
+            ("seed", TomlValue::Int(opts.seed)),
+            ("eps", TomlValue::Floats(opts.eps.clone())),
+            ("size", TomlValue::Int(opts.size as u64)),
+            ("full", TomlValue::Bool(opts.full)),
+            (
+                "final_episodes",
+                TomlValue::Int(experiment::FINAL_EPISODES as u64),
+            ),
+            (
+                "reach_window",
+                TomlValue::Int(experiment::REACH_WINDOW as u64),
+            ),
+            ("regret_tolerance", TomlValue::Float(REGRET_TOLERANCE)),
+        ]
+    }
+
+    /// Per family `family_<name>`: its generator's parameters.
+    fn family_sections(&self) -> Vec<(String, Vec<(&'static str, TomlValue)>)> {
+        self.all
+            .iter()
+            .map(|f| {
+                (
+                    format!("family_{}", family_name(f.family)),
+                    vec![
+                        ("family", TomlValue::Str(family_name(f.family).into())),
+                        ("params", TomlValue::Str(format!("{:?}", f.params.params()))),
+                    ],
+                )
+            })
+            .collect()
+    }
+
+    fn method_entries(&self) -> Vec<(String, TomlValue)> {
+        self.methods
+            .iter()
+            .map(|(_, search, h)| (search.name(), TomlValue::Str(h.clone())))
+            .collect()
+    }
+
+    /// `parameters.toml`: every parameter of the run (deterministic).
+    fn parameters_toml(&self) -> String {
+        let fams = self.family_sections();
+        let methods = self.method_entries();
+        let mut sections: Vec<(&str, Vec<(&str, TomlValue)>)> = vec![("run", self.run_entries())];
+        for (n, e) in &fams {
+            sections.push((n.as_str(), e.clone()));
+        }
+        sections.push((
+            "methods",
+            methods
+                .iter()
+                .map(|(n, v)| (n.as_str(), v.clone()))
+                .collect(),
+        ));
+        experiment::toml_document(
+            &format!(
+                "mfp gridworld: every parameter of this run (the grid families, each method's \
+                 hyper-parameters).\nThe run's config, readable back with --config, is \
+                 config.toml.\nmfp {}",
+                env!("CARGO_PKG_VERSION")
+            ),
+            &sections,
+        )
+    }
+
+    /// The `"parameters"` of `metrics.json`: the same as `parameters.toml`.
+    fn parameters_json(&self) -> Value {
+        let families: Map<String, Value> = self
+            .family_sections()
+            .iter()
+            .map(|(n, e)| (n.clone(), experiment::toml_entries_json(e)))
+            .collect();
+        let methods = self.method_entries();
+        let methods: Vec<(&str, TomlValue)> = methods
+            .iter()
+            .map(|(n, v)| (n.as_str(), v.clone()))
+            .collect();
+        json!({
+            "run": experiment::toml_entries_json(&self.run_entries()),
+            "families": families,
+            "methods": experiment::toml_entries_json(&methods),
+        })
+    }
+}
+
+/// `metrics.json`, `regret_<family>.{svg,png}`, `parameters.toml`, `timings.json` and
+/// `report.md` (module docs); `config.toml` is written when the run opens.
 fn write_outputs(
     out: &Path,
-    opts: &GridworldOptions,
-    trials: usize,
-    json: &Value,
-    all: &[FamilyRuns],
-    methods: &[(Option<f64>, TabularMrfSearch, String)],
+    o: &Outputs<'_>,
+    ctx: &RunContext,
+    flat: &[MethodRun],
+    wall_seconds: f64,
 ) -> Result<(), CliError> {
-    std::fs::create_dir_all(out).map_err(|source| CliError::Io {
-        path: out.to_path_buf(),
-        source,
-    })?;
-    let method_entries: Vec<(String, String)> = methods
-        .iter()
-        .map(|(_, search, h)| (search.name(), h.clone()))
-        .collect();
-
-    let mut metrics = json.clone();
+    let mut metrics = o.base.clone();
     let mut sums = Map::new();
-    for f in all {
+    for f in o.all {
         for ((_, r), s) in f.runs.iter().zip(&f.summaries) {
             sums.insert(r.name.clone(), s.to_json());
         }
     }
     metrics["summaries"] = Value::Object(sums);
-    let mut fams = Map::new();
-    for f in all {
-        fams.insert(
-            family_name(f.family).to_string(),
-            json!(format!("{:?}", f.params.params())),
-        );
-    }
-    metrics["config"] = json!({
-        "run": {
-            "trials": trials, "episodes": opts.episodes, "seed": opts.seed, "eps": opts.eps,
-            "size": opts.size, "full": opts.full,
-            "final_episodes": experiment::FINAL_EPISODES,
-            "reach_window": experiment::REACH_WINDOW, "regret_tolerance": REGRET_TOLERANCE,
-        },
-        "families": fams,
-        "methods": method_entries
-            .iter()
-            .map(|(n, h)| (n.clone(), json!(h)))
-            .collect::<Map<String, Value>>(),
-        "command": command_line(),
-    });
+    metrics["claims"] = json!(o.claims);
+    metrics["parameters"] = o.parameters_json();
     metrics["versions"] = versions();
     write_json(&out.join("metrics.json"), &metrics)?;
 
-    for f in all {
+    for f in o.all {
         let fname = family_name(f.family);
         let mut chart = Chart::new(
             format!(
-                "Gridworld ({fname} family, {0} × {0}): regret, {trials} trials, mean ± 1 s.e.",
-                opts.size
+                "Gridworld ({fname} family, {0} × {0}): regret, {1} trials, mean ± 1 s.e.",
+                o.opts.size, o.trials
             ),
             "episode",
             "regret of the executed policy",
         );
-        for (_, r) in &f.runs {
+        for ((_, r), short) in f.runs.iter().zip(f.short_names()) {
             chart = chart.with_series(Series::new(
-                r.name.strip_prefix(&format!("{fname}/")).unwrap_or(&r.name),
+                short,
                 r.curve.episodes.iter().map(|&k| (k + 1) as f64).collect(),
                 r.curve.mean.clone(),
                 r.curve.stderr.clone(),
@@ -401,43 +602,24 @@ fn write_outputs(
         }
         chart.write(out, &format!("regret_{fname}"))?;
     }
-
-    let mut sections: Vec<(&str, Vec<(&str, TomlValue)>)> =
-        vec![("run", run_entries(opts, trials))];
-    let fam_sections: Vec<(String, Vec<(&str, TomlValue)>)> = all
-        .iter()
-        .map(|f| {
-            (
-                format!("family_{}", family_name(f.family)),
-                family_entries(f),
-            )
-        })
-        .collect();
-    for (n, e) in &fam_sections {
-        sections.push((n.as_str(), e.clone()));
-    }
-    sections.push((
-        "methods",
-        method_entries
-            .iter()
-            .map(|(n, h)| (n.as_str(), TomlValue::Str(h.clone())))
-            .collect(),
-    ));
-    let toml = experiment::toml_document(
-        &format!(
-            "mfp gridworld: every parameter of this run.\ncommand: {}\nmfp {}",
-            command_line(),
-            env!("CARGO_PKG_VERSION")
-        ),
-        &sections,
-    );
-    write_atomic(&out.join("config.toml"), toml.as_bytes())?;
-    write_atomic(&out.join("report.md"), report(opts, trials, all).as_bytes())?;
+    let parameters = o.parameters_toml();
+    write_atomic(&out.join("parameters.toml"), parameters.as_bytes())?;
+    let refs: Vec<&MethodRun> = flat.iter().collect();
+    write_json(
+        &out.join("timings.json"),
+        &experiment::timings_json(ctx, wall_seconds, &refs),
+    )?;
+    let mut md = report(o);
+    md.push_str(&experiment::timings_section(ctx, wall_seconds, flat));
+    md.push_str(&format!("\n## Parameters\n\n```toml\n{parameters}```\n"));
+    write_atomic(&out.join("report.md"), md.as_bytes())?;
     Ok(())
 }
 
-fn report(opts: &GridworldOptions, trials: usize, all: &[FamilyRuns]) -> String {
+/// `report.md` up to its timings and parameters (module docs).
+fn report(o: &Outputs<'_>) -> String {
     use std::fmt::Write as _;
+    let (opts, trials, all) = (o.opts, o.trials, o.all);
     let mut md = String::new();
     let _ = writeln!(
         md,
@@ -446,10 +628,13 @@ fn report(opts: &GridworldOptions, trials: usize, all: &[FamilyRuns]) -> String 
          {trials} trials (one seeded {side} × {side} grid each, shared by every method) of {} \
          episodes per method and family, seed {}; ε values {}. The curve is the exact regret \
          `V*(start) − V^π(start)` of the policy executed in each episode (lower is better). \
-         Figures: {}; numbers: `metrics.json`; parameters: `config.toml`. Both methods run \
-         with the search's documented defaults (listed in `config.toml`), the same but for ε \
-         and the λ = 0 switch; none was tuned for this run.\n",
-        command_line(),
+         Figures: {}; numbers: `metrics.json`; config (readable back with `--config`): \
+         `config.toml`; every parameter: `parameters.toml`; timings: `timings.json`. Both \
+         methods run with the search's documented defaults (listed below), the same but for ε \
+         and the λ = 0 switch; none was tuned for this run. The protocol is ours (DESIGN.md \
+         §5, \"Gridworlds\"): the text of the paper we have does not describe its gridworld \
+         experiments.\n",
+        experiment::command_line(),
         opts.episodes,
         opts.seed,
         opts.eps
@@ -465,8 +650,13 @@ fn report(opts: &GridworldOptions, trials: usize, all: &[FamilyRuns]) -> String 
     );
     for f in all {
         let fname = family_name(f.family);
-        let prefix = format!("{fname}/");
-        let short = |name: &str| name.strip_prefix(&prefix).unwrap_or(name).to_string();
+        let _ = writeln!(md, "![regret, {fname} family](regret_{fname}.png)\n");
+    }
+    let _ = writeln!(md, "## Paper claims\n");
+    md.push_str(&experiment::claims_section(o.claims));
+    md.push('\n');
+    for f in all {
+        let fname = family_name(f.family);
         let _ = writeln!(
             md,
             "## The {fname} family\n\nFinal regret: each trial's mean over its last {} \
@@ -475,20 +665,20 @@ fn report(opts: &GridworldOptions, trials: usize, all: &[FamilyRuns]) -> String 
             f.summaries.first().map_or(0, |s| s.final_episodes),
             experiment::REACH_WINDOW.min(opts.episodes)
         );
+        let names = f.short_names();
         let rows: Vec<Vec<String>> = f
-            .runs
+            .summaries
             .iter()
-            .zip(&f.summaries)
-            .map(|((_, r), s)| {
+            .zip(&names)
+            .map(|(s, name)| {
                 let opt = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.3}"));
                 vec![
-                    format!("`{}`", short(&r.name)),
+                    format!("`{name}`"),
                     fmt_ms(&s.final_level, 4),
                     fmt_ms(&s.auc, 4),
                     fmt_reach(&s.reach[0]),
                     opt(s.discard_rate),
                     s.kept_least_bad.to_string(),
-                    format!("{:.1}", s.wall_seconds),
                 ]
             })
             .collect();
@@ -500,31 +690,10 @@ fn report(opts: &GridworldOptions, trials: usize, all: &[FamilyRuns]) -> String 
                 "episodes to ≈ 0 regret",
                 "discard rate",
                 "kept least bad",
-                "wall s",
             ],
             &rows,
         ));
-        let names: Vec<String> = f.runs.iter().map(|(_, r)| short(&r.name)).collect();
-        let mrf: Vec<MrfEntry<'_>> = f
-            .runs
-            .iter()
-            .zip(&f.summaries)
-            .zip(&names)
-            .filter_map(|(((e, _), s), name)| {
-                e.map(|eps| MrfEntry {
-                    eps,
-                    name,
-                    summary: s,
-                })
-            })
-            .collect();
-        let base = f
-            .runs
-            .iter()
-            .zip(&f.summaries)
-            .zip(&names)
-            .find(|(((e, _), _), _)| e.is_none())
-            .map(|((_, s), name)| (name.as_str(), s));
+        let (mrf, base) = f.entries(&names);
         let _ = writeln!(md, "\n### Did the MRF prior help on the {fname} family?\n");
         match base {
             Some(b) => md.push_str(&experiment::prior_section(&mrf, b, false, "regret")),

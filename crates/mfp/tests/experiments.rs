@@ -191,10 +191,33 @@ fn cartpole_out_writes_figures_metrics_config_and_report() {
         let reach = s["episodes_to_reach"].as_array().unwrap();
         let levels: Vec<f64> = reach.iter().map(|r| r["level"].as_f64().unwrap()).collect();
         assert_eq!(levels, [0.3, 0.5]);
-        assert!(s["wall_seconds"].as_f64().unwrap() >= 0.0);
+        // Timings live in timings.json, never in metrics.json.
+        assert!(
+            s.get("wall_seconds").is_none(),
+            "{n}: a timing in metrics.json"
+        );
     }
-    assert_eq!(metrics["config"]["run"]["seed"], 3);
+    assert_eq!(metrics["parameters"]["run"]["seed"], 3);
+    assert_eq!(metrics["parameters"]["plant"]["force_bound"], 60.0);
+    assert!(metrics.get("command").is_none() && metrics["parameters"].get("command").is_none());
     assert!(metrics["versions"]["mfp"].is_string());
+    // Four claims of §5.1, each with a verdict.
+    let claims = metrics["claims"].as_array().unwrap();
+    assert_eq!(claims.len(), 4);
+    for c in claims {
+        assert!(
+            ["reproduced", "not-reproduced", "inconclusive"]
+                .contains(&c["verdict"].as_str().unwrap()),
+            "{c}"
+        );
+    }
+    let timings: Value = serde_json::from_str(&read(&out.join("timings.json"))).unwrap();
+    assert!(timings["wall_seconds"].as_f64().unwrap() >= 0.0);
+    assert!(timings["command"].as_str().unwrap().contains("--seed 3"));
+    for n in &names {
+        let t = timings["methods"][n]["trial_seconds"].as_array().unwrap();
+        assert_eq!(t.len(), 2, "{n}: one timing per trial");
+    }
 
     let svg = read(&out.join("figure1.svg"));
     assert!(svg.starts_with("<?xml") && svg.trim_end().ends_with("</svg>"));
@@ -205,11 +228,22 @@ fn cartpole_out_writes_figures_metrics_config_and_report() {
     );
     assert_eq!(png_size(&out.join("figure1.png")), mfp::plot::PNG_SIZE);
 
+    // config.toml is the run's options, readable back with --config.
     let config: toml::Table = toml::from_str(&read(&out.join("config.toml"))).unwrap();
-    assert_eq!(config["run"]["trials"].as_integer(), Some(2));
-    assert_eq!(config["run"]["seed"].as_integer(), Some(3));
-    assert_eq!(config["plant"]["force_bound"].as_float(), Some(60.0));
-    assert!(config["methods"].get("mrf-eps-0.05").is_some());
+    assert_eq!(config["trials"].as_integer(), Some(2));
+    assert_eq!(config["seed"].as_integer(), Some(3));
+    let eps: Vec<f64> = config["eps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e.as_float().unwrap())
+        .collect();
+    assert_eq!(eps, [0.1, 0.05]);
+    // parameters.toml lists the plant, the task and each method's hyper-parameters.
+    let params: toml::Table = toml::from_str(&read(&out.join("parameters.toml"))).unwrap();
+    assert_eq!(params["run"]["trials"].as_integer(), Some(2));
+    assert_eq!(params["plant"]["force_bound"].as_float(), Some(60.0));
+    assert!(params["methods"].get("mrf-eps-0.05").is_some());
 
     let report = read(&out.join("report.md"));
     for n in &names {
@@ -221,6 +255,8 @@ fn cartpole_out_writes_figures_metrics_config_and_report() {
     );
     assert!(report.contains("Did the MRF prior help?"));
     assert!(report.contains("the smaller ε, the faster"));
+    assert!(report.contains("## Paper claims") && report.contains("## Timings"));
+    assert!(report.contains("![Figure 1](figure1.png)"));
     // No temporary file is left behind by the atomic writes.
     let leftovers: Vec<_> = std::fs::read_dir(&out)
         .unwrap()
@@ -325,12 +361,24 @@ fn gridworld_json_contract_out_and_reproducibility() {
     );
     assert!(!out.join("regret_smooth.svg").exists());
     let config: toml::Table = toml::from_str(&read(&out.join("config.toml"))).unwrap();
-    assert_eq!(config["run"]["size"].as_integer(), Some(4));
+    assert_eq!(config["size"].as_integer(), Some(4));
+    assert_eq!(config["family"].as_str(), Some("nonsmooth"));
+    let params: toml::Table = toml::from_str(&read(&out.join("parameters.toml"))).unwrap();
+    assert_eq!(params["run"]["size"].as_integer(), Some(4));
+    assert!(params.get("family_nonsmooth").is_some() && params.get("family_smooth").is_none());
+    assert_eq!(metrics["parameters"]["run"]["size"], 4);
+    // Two claims (one per family); the smooth family was not run, so its claim cannot be
+    // decided.
+    let claims = metrics["claims"].as_array().unwrap();
+    assert_eq!(claims.len(), 2);
+    assert!(claims[0]["measured"].as_str().unwrap().contains("not run"));
+    assert_eq!(claims[0]["verdict"], "inconclusive");
     let report = read(&out.join("report.md"));
     for m in GRID_METHODS {
         assert!(report.contains(m), "report.md names {m}");
     }
     assert!(report.contains("final regret"));
+    assert!(report.contains("## Paper claims"));
 }
 
 #[test]

@@ -6,7 +6,7 @@ use serde::Serialize;
 ///
 /// Every method fills `episode`, `ret`, `reward_per_step`, `steps` and `terminated`; the other
 /// fields are the diagnostics of the methods that have them (`None` elsewhere).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct EpisodeRecord {
     /// Episode index, from 0.
     pub episode: usize,
