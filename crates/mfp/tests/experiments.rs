@@ -604,13 +604,46 @@ fn gridworld_irl_json_contract_out_and_reproducibility() {
     );
     assert_eq!(png_size(&out.join("irl_smooth.png")), mfp::plot::PNG_SIZE);
     assert!(!out.join("irl_nonsmooth.svg").exists());
+    // config.toml is the run's config, in the keys of `--config`; the parameter listing is
+    // in metrics.json and parameters.toml.
     let config: toml::Table = toml::from_str(&read(&out.join("config.toml"))).unwrap();
-    assert_eq!(config["run"]["size"].as_integer(), Some(4));
-    assert_eq!(config["run"]["irl"].as_bool(), Some(true));
+    assert_eq!(config["size"].as_integer(), Some(4));
+    assert_eq!(config["irl"].as_bool(), Some(true));
+    assert_eq!(config["family"].as_str(), Some("smooth"));
+    assert_eq!(metrics["parameters"]["run"]["size"], 4);
+    let params: toml::Table = toml::from_str(&read(&out.join("parameters.toml"))).unwrap();
+    assert_eq!(params["run"]["trials"].as_integer(), Some(2));
+    for m in IRL_METHODS {
+        assert!(params["family_smooth"][m].is_str(), "parameters.toml lists {m}");
+    }
+    // Nothing of the machine or the command line in metrics.json: they are in timings.json.
+    assert!(metrics.get("command").is_none() && !read(&out.join("metrics.json")).contains("seconds"));
+    let timings: Value = serde_json::from_str(&read(&out.join("timings.json"))).unwrap();
+    assert!(timings["command"].as_str().unwrap().contains("--irl"));
+    assert!(timings["methods"]["smooth/al-mrf"]["seconds"].as_f64().unwrap() >= 0.0);
+    for m in IRL_METHODS {
+        assert!(
+            out.join(format!("models/smooth/{m}.mfpm")).exists(),
+            "the model of {m}"
+        );
+    }
+    // The claims: the smooth family's two (the non-smooth one needs both families), each with
+    // a computed verdict, in metrics.json and in the report's table.
+    let claims = metrics["claims"].as_array().expect("claims");
+    assert_eq!(claims.len(), 2, "{claims:?}");
+    for c in claims {
+        let v = c["verdict"].as_str().unwrap();
+        assert!(
+            ["reproduced", "not-reproduced", "inconclusive"].contains(&v),
+            "{v}"
+        );
+    }
     let report = read(&out.join("report.md"));
     for m in IRL_METHODS {
         assert!(report.contains(m), "report.md names {m}");
     }
+    assert!(report.contains("## Paper claims"));
+    assert!(report.contains("| paper claim | our measurement | verdict |"));
     assert!(report.contains("**The target**"));
 }
 
