@@ -42,14 +42,31 @@
 //!   results are collected in order: the numbers are the same whatever the thread count
 //!   (timings aside).
 //!
+//! # Units, shards, resume (crate::runs)
+//! A run is made of units ([`crate::runs::RunContext::unit`]): `training` (the training
+//! views' sizes and demonstrations), one `model/<method>` per method (the learned model), and
+//! one `test/<o>/<s>/<v>` per test view — object `o`, noise seed `s`, view `v` — holding every
+//! method's grasp and its judgement on the true mesh ([`ViewUnit`]). Learning is deterministic,
+//! so every shard learns (or loads) the same models, byte for byte; the stored model carries no
+//! wall-clock seconds (its learning report's `seconds` is 0), so two shards' copies agree and
+//! `mfp merge` accepts them. The trials that `--shard I/N` slices are the test views in their
+//! fixed global order (objects, then seeds, then views); `--resume` recomputes only the missing
+//! units, and merging computes none. A part writes its units, its models and the manifest, no
+//! metrics, figures or report.
+//!
 //! # Files (`--out DIR`)
-//! `metrics.json` (the `--json` object, the training set's sizes, learning seconds and the
-//! likelihood methods per method — AL-MRF's [`apprentice::LearnReport`] — planning seconds,
-//! the expert ceiling, the comparisons and every view's outcome), `figure2.svg`/`.png` (bar
-//! chart: success rate per object, one bar per method), `table2_<method>.svg`/`.png` (on the
-//! first counted test view: the method's values at `t = 0` per point, as colours, with its
-//! grasp's hand — closed as on the true mesh when it closes, open otherwise), `config.toml`
-//! and `report.md`. Nothing is written when an argument is invalid.
+//! `metrics.json` (the `--json` object, the training set's sizes and the likelihood methods per
+//! method — AL-MRF's [`apprentice::LearnReport`] — the expert ceiling, the comparisons, the
+//! paper's claims, the parameters and every view's outcome), `figure2.svg`/`.png` (bar chart:
+//! success rate per object, one bar per method), `table2_<method>.svg`/`.png` (on the first
+//! counted test view: the method's values at `t = 0` per point, as colours, with its grasp's
+//! hand — closed as on the true mesh when it closes, open otherwise),
+//! `models/<method>.mfpm` (every learned model, the input of `mfp plan`), `config.toml` (the
+//! canonical config, readable back with `--config`), `parameters.toml` (every parameter of the
+//! methods and the protocol), `timings.json` (learning, building and planning seconds, the
+//! wall time and the command line: they differ between machines, so `metrics.json` and the
+//! figures, which depend on the units and the config alone, hold none) and `report.md`.
+//! Nothing is written when an argument is invalid.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -60,21 +77,25 @@ use apprentice::{
     patch_orientation,
 };
 use envs::grasp::{
-    FingerJoints, GraspMdp, GraspObject, GraspOutcome, GraspParams, GraspView, PointColours,
-    Polyline, RenderParams, RenderView, Rgb, Scene, SuccessParams, TrueMesh, ValidGraspParams,
-    expert_labels, hand_polylines,
+    GraspMdp, GraspObject, GraspParams, GraspView, SuccessParams, TrueMesh, ValidGraspParams,
+    expert_labels,
 };
+use indicatif::ProgressStyle;
 use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
 
 use crate::commands::{CliError, write_atomic};
 use crate::experiment::{
-    SIGNIFICANCE, TomlValue, command_line, markdown_table, toml_document, versions, write_json,
+    SIGNIFICANCE, TomlValue, command_line, markdown_table, progress_bar, toml_document, versions,
+    write_json,
 };
 use crate::grasp::resolve_object;
+use crate::grasp_plan::{capture_rng, write_plan_picture};
 use crate::plot::{BarChart, Bars};
+use crate::runs::{self, Claim, Outcome, RunArgs, RunContext, Verdict};
 
 /// The default training object (relative to the repository root).
 pub const DEFAULT_TRAIN: &str = "data/objects/pybullet_mug.obj";
@@ -88,8 +109,6 @@ pub const DEFAULT_TEST: [&str; 5] = [
 ];
 /// The issue's target for AL-MRF's mean success rate on unseen objects.
 pub const TARGET_RATE: f64 = 0.7;
-/// Vertical field of view of the Table 2 pictures (degrees), as `mfp grasp-scene`'s.
-const FOV_Y: f64 = 40.0;
 
 /// Options of `mfp grasp`.
 #[derive(Debug, Clone, clap::Args, serde::Serialize, serde::Deserialize)]
@@ -122,7 +141,8 @@ pub struct GraspOptions {
     #[arg(long, default_value_t = 6)]
     pub demos: usize,
     /// Output folder for metrics.json, figure2.{svg,png}, table2_METHOD.{svg,png},
-    /// config.toml and report.md.
+    /// models/METHOD.mfpm, config.toml, parameters.toml, timings.json, the stored units and
+    /// report.md.
     #[arg(long)]
     #[serde(skip)]
     pub out: Option<PathBuf>,
@@ -144,19 +164,12 @@ impl Default for GraspOptions {
     }
 }
 
-/// The result of `mfp grasp`: the `--json` object and a compact summary.
-#[derive(Debug, Clone)]
-pub struct GraspResult {
-    /// `{"experiment": "grasp", "train", "methods": {NAME: {"per_object": {OBJECT: rate},
-    /// "mean"}}, ...}`.
-    pub json: Value,
-    /// Per method the mean rate and its times, for a reader.
-    pub summary: Value,
-}
+/// The experiment's name in run folders and reports.
+pub const EXPERIMENT: &str = "grasp";
 
 /// A learner's errors as the command's: an environment error as such (the object, the
 /// views), the others as apprenticeship-learning errors.
-fn learner_error(e: ApprenticeError) -> CliError {
+pub(crate) fn learner_error(e: ApprenticeError) -> CliError {
     match e {
         ApprenticeError::Env(e) => CliError::Env(e),
         e => CliError::Apprentice(e),
@@ -164,7 +177,7 @@ fn learner_error(e: ApprenticeError) -> CliError {
 }
 
 /// One training view: which view, its sizes, its demonstrations.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainView {
     /// The view's index on the ring.
     pub view: usize,
@@ -180,46 +193,102 @@ pub struct TrainView {
     pub demos: Vec<(usize, usize)>,
 }
 
+/// The judgement of an executed grasp on the true mesh, as stored in a test-view unit (the
+/// criteria of [`envs::grasp::GraspOutcome`] that the reports read).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Judgement {
+    /// All criteria hold.
+    pub success: bool,
+    /// No part of the open hand passed through the mesh on its way to the pose.
+    pub approach_clear: bool,
+    /// Finger 3 and at least one of fingers 1/2 touch the object after closing.
+    pub fingers_touch: bool,
+    /// Every contact is on handle triangles.
+    pub contacts_on_handle: bool,
+    /// The smaller of the two slacks of the axis test (radians).
+    pub margin: Option<f64>,
+}
+
 /// One method's outcome on one test view.
-#[derive(Debug, Clone)]
-struct MethodOutcome {
-    grasp: Option<Grasp>,
-    outcome: Option<GraspOutcome>,
-    plan_seconds: f64,
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MethodOutcome {
+    /// The method's grasp; `None` when it restarts at `t = 0` or `t = 1`.
+    pub grasp: Option<Grasp>,
+    /// The judgement when the grasp is executed and has an approach pose.
+    pub outcome: Option<Judgement>,
+    /// Seconds of the planning (a timing: in `timings.json`, never in `metrics.json`).
+    pub plan_seconds: f64,
     /// The grasp's point is one where some orientation succeeds (the expert grasps there):
     /// separates a wrong point from a wrong orientation or a restart.
-    graspable_point: bool,
+    pub graspable_point: bool,
 }
 
 impl MethodOutcome {
-    fn success(&self) -> bool {
+    /// Whether the grasp succeeded.
+    pub fn success(&self) -> bool {
         self.outcome.as_ref().is_some_and(|o| o.success)
     }
 }
 
-/// One test view's outcomes.
+/// What a counted test view (one with a visible handle point) holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Counted {
+    /// Seconds of building the view's MDP (a timing).
+    pub build_seconds: f64,
+    /// Whether any (point, orientation) of the view succeeds (the expert ceiling).
+    pub expert_can: bool,
+    /// Points at which the expert grasps.
+    pub expert_points: usize,
+    /// Of those, the points at which the principal-axis rule's orientation succeeds.
+    pub rule_points: usize,
+    /// Per method of the run, in its order.
+    pub methods: Vec<MethodOutcome>,
+}
+
+/// The unit `test/<o>/<s>/<v>`: one test view's outcomes (module docs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ViewUnit {
+    /// The cloud's points.
+    pub points: usize,
+    /// Its points on the handle.
+    pub handle_points: usize,
+    /// `Some` where the view is counted (a handle point is visible).
+    pub counted: Option<Counted>,
+}
+
+/// Decodes the payload of a stored test-view unit (postcard, as
+/// [`crate::runs::RunContext::unit`] stores it). Errors: bytes that are not a [`ViewUnit`],
+/// or trailing bytes.
+pub fn decode_view_unit(bytes: &[u8]) -> Result<ViewUnit, postcard::Error> {
+    let (unit, rest) = postcard::take_from_bytes::<ViewUnit>(bytes)?;
+    if rest.is_empty() {
+        Ok(unit)
+    } else {
+        Err(postcard::Error::DeserializeBadEncoding)
+    }
+}
+
+/// One test view of the run: where it is and its unit.
 struct TestView {
     object: usize,
     seed: usize,
     view: usize,
-    points: usize,
-    handle_points: usize,
-    /// `Some` where the view is counted (a handle point is visible).
-    counted: Option<Counted>,
+    unit: ViewUnit,
 }
 
-struct Counted {
-    build_seconds: f64,
-    /// Whether any (point, orientation) of the view succeeds (the expert ceiling).
-    expert_can: bool,
-    /// Points at which the expert grasps.
-    expert_points: usize,
-    /// Of those, the points at which the principal-axis rule's orientation succeeds.
-    rule_points: usize,
-    methods: Vec<MethodOutcome>,
+/// The generator of test view `v`, noise seed `s` of a run with seed `seed` (module docs):
+/// [`capture_rng`] with the capture seed [`capture_seed`]`(seed, s)`.
+fn test_rng(seed: u64, s: usize, v: usize) -> ChaCha8Rng {
+    capture_rng(capture_seed(seed, s), v)
 }
 
-fn object_spec(spec: &str) -> Result<GraspObject, CliError> {
+/// The capture seed of noise seed `s` in a run with seed `seed`: `seed + 1 + s` (wrapping),
+/// what `mfp plan --seed` takes to capture the same cloud.
+pub fn capture_seed(seed: u64, s: usize) -> u64 {
+    seed.wrapping_add(1 + s as u64)
+}
+
+pub(crate) fn object_spec(spec: &str) -> Result<GraspObject, CliError> {
     let fallback = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../..")
         .join(spec);
@@ -291,32 +360,19 @@ fn check_options(opts: &GraspOptions) -> Result<(), CliError> {
     Ok(())
 }
 
-/// `mfp grasp` with the run-control flags (crate::runs): the entry point of the command line
-/// and of `mfp reproduce`.
-pub fn run(
-    opts: &GraspOptions,
-    args: &crate::runs::RunArgs,
-) -> Result<crate::runs::Outcome, CliError> {
-    if args.shard.is_some() || args.resume || args.merging {
-        return Err(CliError::Invalid {
-            name: "--shard",
-            reason: "this experiment does not store its trials yet".into(),
-        });
-    }
-    let r = grasp(opts)?;
-    Ok(crate::runs::Outcome {
-        experiment: "grasp",
-        json: r.json,
-        summary: r.summary,
-        claims: Vec::new(),
-        figures: vec!["figure2.png".into()],
-        complete: true,
-    })
+/// What a run needs before its context opens: the checked arguments (nothing is written
+/// before they all pass).
+struct Setup {
+    methods: Vec<GraspMethod>,
+    train_object: GraspObject,
+    test_objects: Vec<GraspObject>,
+    names: Vec<String>,
+    params: ValidGraspParams,
+    success: envs::grasp::ValidSuccessParams,
+    radius: f64,
 }
 
-/// `mfp grasp` (module docs).
-pub fn grasp(opts: &GraspOptions) -> Result<GraspResult, CliError> {
-    let wall = Instant::now();
+fn setup(opts: &GraspOptions) -> Result<Setup, CliError> {
     check_options(opts)?;
     let methods = methods_of(&opts.methods)?;
     let test_specs: Vec<String> = if opts.test.is_empty() {
@@ -325,6 +381,18 @@ pub fn grasp(opts: &GraspOptions) -> Result<GraspResult, CliError> {
         opts.test.clone()
     };
     let train_object = object_spec(&opts.train)?;
+    // The expert grasps handles only: an object without one cannot be trained on (refused
+    // here, before the run folder is touched; `training_set` refuses the rarer handle that no
+    // view shows).
+    if !train_object.has_handle() {
+        return Err(CliError::Invalid {
+            name: "--train",
+            reason: format!(
+                "`{}` has no handle: the expert grasps nowhere on it",
+                train_object.name
+            ),
+        });
+    }
     let test_objects: Vec<GraspObject> = test_specs
         .iter()
         .map(|s| object_spec(s))
@@ -341,50 +409,208 @@ pub fn grasp(opts: &GraspOptions) -> Result<GraspResult, CliError> {
     let params = GraspParams::new().views(opts.views).check()?;
     let success = SuccessParams::default().check()?;
     let radius = params.cloud().descriptor_radius();
+    Ok(Setup {
+        methods,
+        train_object,
+        test_objects,
+        names,
+        params,
+        success,
+        radius,
+    })
+}
 
-    // Training data.
-    let clock = Instant::now();
-    let (train_views, training) = training_set(&train_object, &params, success, opts)?;
-    let data_seconds = clock.elapsed().as_secs_f64();
-    let mut models = Vec::with_capacity(methods.len());
-    let mut learn_seconds = Vec::with_capacity(methods.len());
-    for &m in &methods {
+/// A learned model without its wall-clock seconds (its learning report's `seconds` set to
+/// 0), so that every shard stores the same bytes for it (module docs). The seconds are the
+/// only field that differs between two learnings of one model; the rewrite goes through
+/// serde's data model, which carries every finite `f64` exactly. A model with a non-finite
+/// number (which JSON cannot carry) is kept as it is.
+fn without_timings(model: GraspModel) -> GraspModel {
+    fn clear(v: &mut Value) {
+        match v {
+            Value::Object(map) => {
+                for (k, x) in map.iter_mut() {
+                    if k == "report"
+                        && let Value::Object(r) = x
+                        && r.contains_key("seconds")
+                    {
+                        r.insert("seconds".into(), json!(0.0));
+                    } else {
+                        clear(x);
+                    }
+                }
+            }
+            Value::Array(xs) => xs.iter_mut().for_each(clear),
+            _ => {}
+        }
+    }
+    let Ok(mut v) = serde_json::to_value(&model) else {
+        return model;
+    };
+    clear(&mut v);
+    match serde_json::from_value::<GraspModel>(v) {
+        Ok(m)
+            if m.theta()
+                .iter()
+                .zip(model.theta())
+                .all(|(a, b)| a.to_bits() == b.to_bits()) =>
+        {
+            m
+        }
+        _ => {
+            tracing::warn!(
+                method = model.method().name(),
+                "the model holds a non-finite number; stored with its learning seconds"
+            );
+            model
+        }
+    }
+}
+
+/// What this invocation measured (timings.json).
+struct Timings {
+    wall: Instant,
+    /// Seconds of preparing the training views, when this invocation did.
+    data_seconds: Option<f64>,
+    /// Per method, the seconds of learning it, when this invocation did.
+    learn_seconds: Vec<Option<f64>>,
+}
+
+/// `mfp grasp` with the run-control flags (module docs, crate::runs): the entry point of the
+/// command line, of `mfp reproduce` and of `mfp merge`.
+pub fn run(opts: &GraspOptions, args: &RunArgs) -> Result<Outcome, CliError> {
+    let wall = Instant::now();
+    let st = setup(opts)?;
+    let ctx = RunContext::open(
+        EXPERIMENT,
+        &runs::canonical_config(EXPERIMENT, opts),
+        opts.out.as_deref(),
+        args,
+    )?;
+    let mut timings = Timings {
+        wall,
+        data_seconds: None,
+        learn_seconds: vec![None; st.methods.len()],
+    };
+
+    // Training: the views' summaries and the models, each a unit; the training set is built
+    // only when one of them must be computed.
+    let mut training: Option<Vec<GraspTrainingView>> = None;
+    let build_training = |training: &mut Option<Vec<GraspTrainingView>>,
+                              data_seconds: &mut Option<f64>|
+     -> Result<Vec<TrainView>, CliError> {
         let clock = Instant::now();
-        models.push(GraspModel::learn(m, &training).map_err(learner_error)?);
-        learn_seconds.push(clock.elapsed().as_secs_f64());
-        tracing::info!(method = m.name(), seconds = learn_seconds.last(), "learned");
+        let (views, data) = training_set(&st.train_object, &st.params, st.success, opts)?;
+        *data_seconds = Some(clock.elapsed().as_secs_f64());
+        *training = Some(data);
+        Ok(views)
+    };
+    let train_views: Vec<TrainView> = ctx.unit("training", || {
+        build_training(&mut training, &mut timings.data_seconds)
+    })?;
+    let mut models = Vec::with_capacity(st.methods.len());
+    for (k, &m) in st.methods.iter().enumerate() {
+        let model: GraspModel = ctx.unit(&format!("model/{}", m.name()), || {
+            if training.is_none() {
+                build_training(&mut training, &mut timings.data_seconds)?;
+            }
+            let data = training.as_deref().unwrap_or_default();
+            let clock = Instant::now();
+            let model = GraspModel::learn(m, data).map_err(learner_error)?;
+            timings.learn_seconds[k] = Some(clock.elapsed().as_secs_f64());
+            tracing::info!(
+                method = m.name(),
+                seconds = timings.learn_seconds[k],
+                "learned"
+            );
+            Ok(without_timings(model))
+        })?;
+        if model.method() != m {
+            return Err(CliError::Run {
+                path: opts.out.clone().unwrap_or_default(),
+                reason: format!(
+                    "the stored unit model/{} holds a model of `{}`",
+                    m.name(),
+                    model.method().name()
+                ),
+            });
+        }
+        models.push(model);
     }
     drop(training);
+    if let Some(out) = &opts.out {
+        save_models(out, &models)?;
+    }
 
-    // Test views, in parallel.
-    let truths: Vec<TrueMesh> = test_objects
+    // Test views: the trials that shards slice, in parallel.
+    let truths: Vec<TrueMesh> = st
+        .test_objects
         .par_iter()
-        .map(|o| TrueMesh::new(o, success))
+        .map(|o| TrueMesh::new(o, st.success))
         .collect::<Result<_, _>>()?;
-    let tasks: Vec<(usize, usize, usize)> = (0..test_objects.len())
+    let tasks: Vec<(usize, usize, usize)> = (0..st.test_objects.len())
         .flat_map(|o| (0..opts.seeds).flat_map(move |s| (0..opts.views).map(move |v| (o, s, v))))
         .collect();
-    let results: Vec<Result<TestView, CliError>> = tasks
-        .par_iter()
-        .map(|&(o, s, v)| {
-            test_view(
-                &test_objects[o],
-                &truths[o],
-                &params,
-                &models,
-                radius,
-                opts.seed,
-                (o, s, v),
-            )
+    let range = ctx.trials(tasks.len());
+    let bar = progress_bar("grasp test views", range.len() as u64);
+    if !bar.is_hidden()
+        && let Ok(style) = ProgressStyle::with_template(
+            "{prefix:>18} [{bar:32}] {pos}/{len} views {elapsed_precise} (eta {eta})",
+        )
+    {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    let results: Vec<Result<ViewUnit, CliError>> = range
+        .clone()
+        .into_par_iter()
+        .map(|i| {
+            let (o, s, v) = tasks[i];
+            let r = ctx.unit(&format!("test/{o}/{s}/{v}"), || {
+                test_view(
+                    &st.test_objects[o],
+                    &truths[o],
+                    &st.params,
+                    &models,
+                    st.radius,
+                    opts.seed,
+                    (s, v),
+                )
+            });
+            bar.inc(1);
+            r
         })
         .collect();
-    let tests: Vec<TestView> = results.into_iter().collect::<Result<_, _>>()?;
+    bar.finish_and_clear();
+    let mut tests = Vec::with_capacity(range.len());
+    for (i, r) in range.clone().zip(results) {
+        let unit = r?;
+        let (o, s, v) = tasks[i];
+        if unit
+            .counted
+            .as_ref()
+            .is_some_and(|c| c.methods.len() != models.len())
+        {
+            return Err(CliError::Run {
+                path: opts.out.clone().unwrap_or_default(),
+                reason: format!("the stored unit test/{o}/{s}/{v} holds another number of methods"),
+            });
+        }
+        tests.push(TestView {
+            object: o,
+            seed: s,
+            view: v,
+            unit,
+        });
+    }
+    if ctx.is_part() {
+        return Ok(ctx.part_outcome(EXPERIMENT, range.len()));
+    }
 
-    let rates = Rates::new(&tests, test_objects.len(), methods.len());
+    let rates = Rates::new(&tests, st.test_objects.len(), st.methods.len());
     let mut method_json = Map::new();
-    for (k, m) in methods.iter().enumerate() {
+    for (k, m) in st.methods.iter().enumerate() {
         let mut per = Map::new();
-        for (o, n) in names.iter().enumerate() {
+        for (o, n) in st.names.iter().enumerate() {
             per.insert(n.clone(), json!(rates.rate[k][o]));
         }
         method_json.insert(
@@ -392,60 +618,86 @@ pub fn grasp(opts: &GraspOptions) -> Result<GraspResult, CliError> {
             json!({"per_object": per, "mean": rates.mean[k]}),
         );
     }
-    let counted: Map<String, Value> = names
+    let counted: Map<String, Value> = st
+        .names
         .iter()
         .enumerate()
         .map(|(o, n)| (n.clone(), json!(rates.counted[o])))
         .collect();
     let json = json!({
-        "experiment": "grasp",
-        "train": train_object.name,
-        "test": names,
+        "experiment": EXPERIMENT,
+        "train": st.train_object.name,
+        "test": st.names,
         "seed": opts.seed,
         "seeds": opts.seeds,
         "views": opts.views,
         "counted_views": counted,
         "methods": method_json,
     });
-    let plan_stats: Vec<(f64, f64)> = (0..methods.len())
+    let claims = paper_claims(&st.methods, &tests, &rates);
+    let run = Run {
+        opts,
+        methods: &st.methods,
+        models: &models,
+        timings: &timings,
+        train_object: &st.train_object,
+        train_views: &train_views,
+        test_objects: &st.test_objects,
+        truths: &truths,
+        names: &st.names,
+        tests: &tests,
+        rates: &rates,
+        params: &st.params,
+        radius: st.radius,
+        claims: &claims,
+    };
+    let plan_stats: Vec<(f64, f64)> = (0..st.methods.len())
         .map(|k| plan_seconds(&tests, k))
         .collect();
-    let summary = json!({
-        "experiment": "grasp",
-        "train": train_object.name,
-        "mean_success": methods.iter().zip(&rates.mean)
+    let mut summary = json!({
+        "experiment": EXPERIMENT,
+        "train": st.train_object.name,
+        "mean_success": st.methods.iter().zip(&rates.mean)
             .map(|(m, r)| (m.name().to_string(), json!(r)))
             .collect::<Map<String, Value>>(),
-        "learn_seconds": methods.iter().zip(&learn_seconds)
-            .map(|(m, s)| (m.name().to_string(), json!(round3(*s))))
+        "learn_seconds": st.methods.iter().zip(&timings.learn_seconds)
+            .map(|(m, s)| (m.name().to_string(), json!(s.map(round3))))
             .collect::<Map<String, Value>>(),
-        "plan_seconds_mean": methods.iter().zip(&plan_stats)
+        "plan_seconds_mean": st.methods.iter().zip(&plan_stats)
             .map(|(m, s)| (m.name().to_string(), json!(round3(s.0))))
             .collect::<Map<String, Value>>(),
+        "claims": claims.iter().map(|c| json!({"claim": c.claim, "verdict": c.verdict.to_string()}))
+            .collect::<Vec<_>>(),
+        "units": {"computed": ctx.computed(), "loaded": ctx.loaded()},
         "wall_seconds": round3(wall.elapsed().as_secs_f64()),
     });
-    let mut result = GraspResult { json, summary };
+    let mut figures = Vec::new();
     if let Some(out) = &opts.out {
-        let run = Run {
-            opts,
-            methods: &methods,
-            models: &models,
-            learn_seconds: &learn_seconds,
-            data_seconds,
-            train_object: &train_object,
-            train_views: &train_views,
-            test_objects: &test_objects,
-            truths: &truths,
-            names: &names,
-            tests: &tests,
-            rates: &rates,
-            params: &params,
-            radius,
-        };
-        write_outputs(out, &run, &result.json, wall)?;
-        result.summary["out"] = json!(out.display().to_string());
+        figures = write_outputs(out, &run, &json, &ctx)?;
+        summary["out"] = json!(out.display().to_string());
     }
-    Ok(result)
+    Ok(Outcome {
+        experiment: EXPERIMENT,
+        json,
+        summary,
+        claims,
+        figures,
+        complete: true,
+    })
+}
+
+/// Saves every model to `out/models/<method>.mfpm` (atomic, [`rl_core::persist::save`]).
+fn save_models(out: &Path, models: &[GraspModel]) -> Result<(), CliError> {
+    for model in models {
+        let path = out
+            .join("models")
+            .join(format!("{}.mfpm", model.method().name()));
+        rl_core::persist::save(&path, model).map_err(|e| CliError::Run {
+            path: path.clone(),
+            reason: format!("cannot save the model: {e}"),
+        })?;
+    }
+    Ok(())
 }
 
 fn round3(x: f64) -> f64 {
@@ -517,13 +769,6 @@ pub fn training_set(
     Ok((train, data))
 }
 
-/// The random generator of test view `v`, noise seed `s` (module docs).
-fn test_rng(seed: u64, s: usize, v: usize) -> ChaCha8Rng {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_add(1 + s as u64));
-    rng.set_stream(1 + v as u64);
-    rng
-}
-
 fn test_view(
     object: &GraspObject,
     truth: &TrueMesh,
@@ -531,14 +776,11 @@ fn test_view(
     models: &[GraspModel],
     radius: f64,
     seed: u64,
-    (o, s, v): (usize, usize, usize),
-) -> Result<TestView, CliError> {
+    (s, v): (usize, usize),
+) -> Result<ViewUnit, CliError> {
     let view = GraspView::capture(object, v, params, &mut test_rng(seed, s, v))?;
     let handle_points = view.handle().iter().filter(|&&h| h).count();
-    let mut out = TestView {
-        object: o,
-        seed: s,
-        view: v,
+    let mut out = ViewUnit {
         points: view.len(),
         handle_points,
         counted: None,
@@ -576,7 +818,13 @@ fn test_view(
                 .grasp
                 .is_some_and(|g| ceiling.orientation[g.point].is_some()),
             grasp: plan.grasp,
-            outcome,
+            outcome: outcome.map(|o| Judgement {
+                success: o.success,
+                approach_clear: o.approach_clear,
+                fingers_touch: o.fingers_touch,
+                contacts_on_handle: o.contacts_on_handle,
+                margin: o.margin,
+            }),
             plan_seconds,
         });
     }
@@ -616,7 +864,7 @@ impl Rates {
         let mut skipped = vec![0usize; n_objects];
         let mut can = vec![0usize; n_objects];
         for t in tests {
-            match &t.counted {
+            match &t.unit.counted {
                 None => skipped[t.object] += 1,
                 Some(c) => {
                     counted[t.object] += 1;
@@ -648,7 +896,7 @@ impl Rates {
 fn plan_seconds(tests: &[TestView], k: usize) -> (f64, f64) {
     let s: Vec<f64> = tests
         .iter()
-        .filter_map(|t| t.counted.as_ref().map(|c| c.methods[k].plan_seconds))
+        .filter_map(|t| t.unit.counted.as_ref().map(|c| c.methods[k].plan_seconds))
         .collect();
     if s.is_empty() {
         return (0.0, 0.0);
@@ -664,7 +912,7 @@ fn plan_seconds(tests: &[TestView], k: usize) -> (f64, f64) {
 fn paired_difference(tests: &[TestView], a: usize, k: usize) -> (f64, f64, usize) {
     let d: Vec<f64> = tests
         .iter()
-        .filter_map(|t| t.counted.as_ref())
+        .filter_map(|t| t.unit.counted.as_ref())
         .map(|c| {
             f64::from(u8::from(c.methods[a].success()))
                 - f64::from(u8::from(c.methods[k].success()))
@@ -699,13 +947,124 @@ fn verdict(mean: f64, se: f64, n: usize, other: &str) -> String {
     }
 }
 
+/// The verdict of a paired difference `mean ± se` over `n` views on the claim that it is
+/// positive, by the rule of [`crate::experiment`]: reproduced beyond [`SIGNIFICANCE`]
+/// standard errors above 0, not reproduced beyond them below, inconclusive within them or
+/// with fewer than two views.
+fn paired_verdict(mean: f64, se: f64, n: usize) -> Verdict {
+    if n < 2 {
+        Verdict::Inconclusive
+    } else if mean > SIGNIFICANCE * se && mean > 0.0 {
+        Verdict::Reproduced
+    } else if mean < -SIGNIFICANCE * se && mean < 0.0 {
+        Verdict::NotReproduced
+    } else {
+        Verdict::Inconclusive
+    }
+}
+
+/// A method's mean of per-object rates with its standard error: `r̄ = Σ_o r_o / K` over the
+/// `K` objects with a rate, `se = √(Σ_o r_o(1 − r_o)/n_o) / K` (binomial per object, `n_o`
+/// its counted views), and the counted views in all.
+fn mean_rate(rates: &Rates, k: usize) -> Option<(f64, f64, usize)> {
+    let mut sum = 0.0;
+    let mut var = 0.0;
+    let (mut objects, mut views) = (0usize, 0usize);
+    for (o, r) in rates.rate[k].iter().enumerate() {
+        if let Some(r) = r {
+            let n = rates.counted[o];
+            sum += r;
+            var += r * (1.0 - r) / n as f64;
+            objects += 1;
+            views += n;
+        }
+    }
+    (objects > 0).then(|| {
+        let k = objects as f64;
+        (sum / k, var.sqrt() / k, views)
+    })
+}
+
+/// The paper's claims of §5.2 next to this run's numbers (module docs; verdicts by
+/// [`paired_verdict`], the level by the same rule against [`TARGET_RATE`]).
+fn paper_claims(methods: &[GraspMethod], tests: &[TestView], rates: &Rates) -> Vec<Claim> {
+    let mut claims = Vec::new();
+    let Some(a) = methods.iter().position(|&m| m == GraspMethod::AlMrf) else {
+        return claims;
+    };
+    let fmt = |r: Option<f64>| fmt_rate(r);
+    for (other, source, claim) in [
+        (
+            GraspMethod::MaxEntIrl,
+            "§5.2, Figure 2",
+            "AL-MRF grasps unseen objects by their handles more often than MaxEnt IRL",
+        ),
+        (
+            GraspMethod::Amn,
+            "§5.2, Figure 2",
+            "AL-MRF grasps unseen objects by their handles more often than the AMN",
+        ),
+        (
+            GraspMethod::Logistic,
+            "§5.2, Figure 2",
+            "AL-MRF grasps unseen objects by their handles more often than logistic regression",
+        ),
+        (
+            GraspMethod::AlMrfLambda0,
+            "§5.2 (the ablation λ = 0)",
+            "the neighbourhood term matters: AL-MRF grasps more often than AL-MRF with λ = 0",
+        ),
+    ] {
+        let Some(k) = methods.iter().position(|&m| m == other) else {
+            continue;
+        };
+        let (mean, se, n) = paired_difference(tests, a, k);
+        claims.push(Claim {
+            source: source.into(),
+            claim: claim.into(),
+            measured: format!(
+                "mean success rate {} (al-mrf) against {} ({}); paired by view, al-mrf − {}: \
+                 {mean:+.3} ± {se:.3} over {n} counted views",
+                fmt(rates.mean[a]),
+                fmt(rates.mean[k]),
+                other.name(),
+                other.name()
+            ),
+            verdict: paired_verdict(mean, se, n),
+        });
+    }
+    let ceiling = mean_of(rates.ceiling.iter().copied());
+    let (measured, verdict) = match mean_rate(rates, a) {
+        Some((m, se, n)) => (
+            format!(
+                "al-mrf's mean success rate {m:.3} ± {se:.3} over {n} counted views, against the \
+                 target {TARGET_RATE}; the expert ceiling (any grasp succeeds) is {}",
+                fmt(ceiling)
+            ),
+            paired_verdict(m - TARGET_RATE, se, n),
+        ),
+        None => (
+            "no object had a counted view".to_string(),
+            Verdict::Inconclusive,
+        ),
+    };
+    claims.push(Claim {
+        source: "§5.2, Figure 2 (issue 6's target)".into(),
+        claim: format!(
+            "AL-MRF's mean success rate on unseen objects reaches a high level ({TARGET_RATE})"
+        ),
+        measured,
+        verdict,
+    });
+    claims
+}
+
 /// Everything the files need.
 struct Run<'a> {
     opts: &'a GraspOptions,
     methods: &'a [GraspMethod],
     models: &'a [GraspModel],
-    learn_seconds: &'a [f64],
-    data_seconds: f64,
+    timings: &'a Timings,
     train_object: &'a GraspObject,
     train_views: &'a [TrainView],
     test_objects: &'a [GraspObject],
@@ -715,13 +1074,20 @@ struct Run<'a> {
     rates: &'a Rates,
     params: &'a ValidGraspParams,
     radius: f64,
+    claims: &'a [Claim],
 }
 
 fn fmt_rate(r: Option<f64>) -> String {
     r.map_or("–".into(), |r| format!("{r:.3}"))
 }
 
-fn write_outputs(out: &Path, run: &Run<'_>, json: &Value, wall: Instant) -> Result<(), CliError> {
+/// Writes the files of a whole run (module docs); returns the figures written (PNG names).
+fn write_outputs(
+    out: &Path,
+    run: &Run<'_>,
+    json: &Value,
+    ctx: &RunContext,
+) -> Result<Vec<String>, CliError> {
     std::fs::create_dir_all(out).map_err(|source| CliError::Io {
         path: out.to_path_buf(),
         source,
@@ -742,34 +1108,35 @@ fn write_outputs(out: &Path, run: &Run<'_>, json: &Value, wall: Instant) -> Resu
         chart = chart.with_group(Bars::new(m.name(), run.rates.rate[k].clone()));
     }
     chart.write(out, "figure2")?;
+    let mut figures = vec!["figure2.png".to_string()];
 
     // Table 2 on the first counted view.
-    let table2 = run.tests.iter().find(|t| t.counted.is_some());
+    let table2 = run.tests.iter().find(|t| t.unit.counted.is_some());
     let mut table2_files = Vec::new();
     if let Some(t) = table2 {
         table2_files = write_table2(out, run, t)?;
+        figures.extend(table2_files.iter().filter(|f| f.ends_with(".png")).cloned());
     }
 
-    // metrics.json.
+    // metrics.json: the units and the config alone.
     let mut metrics = json.clone();
-    let plan_stats: Vec<(f64, f64)> = (0..run.methods.len())
-        .map(|k| plan_seconds(run.tests, k))
-        .collect();
     let mut per_method = Map::new();
     for (k, m) in run.methods.iter().enumerate() {
         let model = &run.models[k];
         let mut entry = json!({
-            "learn_seconds": run.learn_seconds[k],
-            "plan_seconds_mean": plan_stats[k].0,
-            "plan_seconds_max": plan_stats[k].1,
             "theta": model.theta(),
+            "model_file": format!("models/{}.mfpm", m.name()),
         });
         if let Some((lambda, mu)) = model.pairwise() {
             entry["lambda"] = json!(lambda);
             entry["mu"] = json!(mu);
         }
         if let Some(r) = model.almrf_report() {
-            entry["learn_report"] = serde_json::to_value(r).unwrap_or(Value::Null);
+            let mut report = serde_json::to_value(r).unwrap_or(Value::Null);
+            if let Value::Object(map) = &mut report {
+                map.remove("seconds");
+            }
+            entry["learn_report"] = report;
             entry["likelihood_methods"] = json!({
                 "exact_components": r.exact_components,
                 "pseudo_likelihood_components": r.pseudo_likelihood_components,
@@ -782,7 +1149,7 @@ fn write_outputs(out: &Path, run: &Run<'_>, json: &Value, wall: Instant) -> Resu
             entry["learn_report"] = json!({
                 "objective": r.objective, "gradient_norm": r.gradient_norm,
                 "iterations": r.iterations, "converged": r.converged,
-                "termination": r.termination, "seconds": r.seconds,
+                "termination": r.termination,
             });
         }
         if let Some(a) = almrf
@@ -799,7 +1166,6 @@ fn write_outputs(out: &Path, run: &Run<'_>, json: &Value, wall: Instant) -> Resu
     metrics["training"] = json!({
         "object": run.train_object.name,
         "spec": run.opts.train,
-        "data_seconds": run.data_seconds,
         "views": run.train_views.iter().map(|v| json!({
             "view": v.view, "points": v.points, "pairs": v.pairs,
             "expert_grasp_points": v.grasp_points, "successful_pairs": v.successful_pairs,
@@ -833,26 +1199,73 @@ fn write_outputs(out: &Path, run: &Run<'_>, json: &Value, wall: Instant) -> Resu
     metrics["table2_view"] = table2.map_or(Value::Null, |t| {
         json!({"object": run.names[t.object], "seed": t.seed, "view": t.view, "files": table2_files})
     });
-    metrics["config"] = config_json(run);
+    metrics["claims"] = serde_json::to_value(run.claims).unwrap_or(Value::Null);
+    metrics["parameters"] = parameters_json(run);
     metrics["versions"] = versions();
-    metrics["wall_seconds"] = json!(wall.elapsed().as_secs_f64());
     write_json(&out.join("metrics.json"), &metrics)?;
 
-    write_atomic(&out.join("config.toml"), config_toml(run).as_bytes())?;
+    write_atomic(
+        &out.join("config.toml"),
+        runs::canonical_config(EXPERIMENT, run.opts).as_bytes(),
+    )?;
+    write_atomic(
+        &out.join("parameters.toml"),
+        parameters_toml(run).as_bytes(),
+    )?;
+    let timings = timings_json(run, ctx);
+    write_json(&out.join("timings.json"), &timings)?;
     write_atomic(
         &out.join("report.md"),
-        report(run, &plan_stats, table2).as_bytes(),
+        report(run, &timings, table2).as_bytes(),
     )?;
-    Ok(())
+    Ok(figures)
+}
+
+/// `timings.json`: what this invocation measured or the units recorded (module docs).
+fn timings_json(run: &Run<'_>, ctx: &RunContext) -> Value {
+    let t = run.timings;
+    let per_method: Map<String, Value> = run
+        .methods
+        .iter()
+        .enumerate()
+        .map(|(k, m)| {
+            let (mean, max) = plan_seconds(run.tests, k);
+            (
+                m.name().to_string(),
+                json!({
+                    "learn_seconds": t.learn_seconds[k],
+                    "plan_seconds_mean": mean,
+                    "plan_seconds_max": max,
+                }),
+            )
+        })
+        .collect();
+    let build: Vec<f64> = run
+        .tests
+        .iter()
+        .filter_map(|t| t.unit.counted.as_ref().map(|c| c.build_seconds))
+        .collect();
+    json!({
+        "command": command_line(),
+        "wall_seconds": t.wall.elapsed().as_secs_f64(),
+        "units_computed": ctx.computed(),
+        "units_loaded": ctx.loaded(),
+        "data_seconds": t.data_seconds,
+        "build_seconds_mean": (!build.is_empty()).then(|| build.iter().sum::<f64>() / build.len() as f64),
+        "methods": per_method,
+        "note": "learn_seconds and data_seconds are null where this invocation loaded the unit \
+                 (resumed or merged); plan and build seconds are those recorded in the units",
+    })
 }
 
 fn view_json(run: &Run<'_>, t: &TestView) -> Value {
+    let u = &t.unit;
     let mut v = json!({
         "object": run.names[t.object], "seed": t.seed, "view": t.view,
-        "points": t.points, "handle_points": t.handle_points, "counted": t.counted.is_some(),
+        "capture_seed": capture_seed(run.opts.seed, t.seed),
+        "points": u.points, "handle_points": u.handle_points, "counted": u.counted.is_some(),
     });
-    if let Some(c) = &t.counted {
-        v["build_seconds"] = json!(c.build_seconds);
+    if let Some(c) = &u.counted {
         v["expert_can_grasp"] = json!(c.expert_can);
         v["expert_grasp_points"] = json!(c.expert_points);
         v["rule_success_points"] = json!(c.rule_points);
@@ -869,7 +1282,6 @@ fn view_json(run: &Run<'_>, t: &TestView) -> Value {
                     "fingers_touch": o.outcome.map(|x| x.fingers_touch),
                     "contacts_on_handle": o.outcome.map(|x| x.contacts_on_handle),
                     "margin": o.outcome.and_then(|x| x.margin),
-                    "plan_seconds": o.plan_seconds,
                     "graspable_point": o.graspable_point,
                 }),
             );
@@ -879,18 +1291,19 @@ fn view_json(run: &Run<'_>, t: &TestView) -> Value {
     v
 }
 
-fn config_json(run: &Run<'_>) -> Value {
+/// Every parameter of the run, for `metrics.json`.
+fn parameters_json(run: &Run<'_>) -> Value {
     let o = run.opts;
     json!({
         "train": o.train, "test": run.test_objects.iter().map(|t| t.name.clone()).collect::<Vec<_>>(),
         "seed": o.seed, "seeds": o.seeds, "views": o.views,
         "methods": run.methods.iter().map(|m| m.name()).collect::<Vec<_>>(),
         "train_views": o.train_views, "demos": o.demos,
+        "target_rate": TARGET_RATE,
         "grasp_params": format!("{:?}", run.params),
         "descriptor_radius": run.radius,
         "method_params": run.methods.iter().map(|m| (m.name().to_string(), json!(method_params(*m))))
             .collect::<Map<String, Value>>(),
-        "command": command_line(),
     })
 }
 
@@ -901,7 +1314,8 @@ fn method_params(m: GraspMethod) -> String {
     }
 }
 
-fn config_toml(run: &Run<'_>) -> String {
+/// `parameters.toml`: every parameter of the run (the options, the protocol, each method's).
+fn parameters_toml(run: &Run<'_>) -> String {
     let o = run.opts;
     let run_entries = vec![
         ("train", TomlValue::Str(o.train.clone())),
@@ -925,15 +1339,16 @@ fn config_toml(run: &Run<'_>) -> String {
         .collect();
     toml_document(
         &format!(
-            "mfp grasp: every parameter of this run.\ncommand: {}\nmfp {}",
-            command_line(),
+            "mfp grasp: every parameter of this run (config.toml holds the options alone).\nmfp {}",
             env!("CARGO_PKG_VERSION")
         ),
         &[("run", run_entries), ("methods", method_entries)],
     )
 }
 
-/// Draws Table 2 for every method on test view `t`; returns the files written.
+/// Draws Table 2 for every method on test view `t` (re-captured and re-planned from the
+/// stored models: the same cloud and the same plans as the unit's); returns the files
+/// written.
 fn write_table2(out: &Path, run: &Run<'_>, t: &TestView) -> Result<Vec<String>, CliError> {
     let object = &run.test_objects[t.object];
     let truth = &run.truths[t.object];
@@ -945,81 +1360,30 @@ fn write_table2(out: &Path, run: &Run<'_>, t: &TestView) -> Result<Vec<String>, 
         &mut test_rng(run.opts.seed, t.seed, t.view),
     )?;
     let mdp = GraspMdp::build(&view, params)?;
-    let render = RenderParams::new().check()?;
-    let (lo, hi) = object.mesh.bounding_box();
-    let direction = view.viewpoint() - nalgebra::center(&lo, &hi);
-    let hand = params.hand();
-    let spread = params.spread();
     let mut files = Vec::new();
     for (k, m) in run.methods.iter().enumerate() {
         let plan: GraspPlan = run.models[k]
             .plan(&mdp, &view, run.radius)
             .map_err(learner_error)?;
-        let outcome = judge_grasp(truth, hand, spread, &mdp, plan.grasp).map_err(learner_error)?;
-        let values: Vec<f64> = plan.start_values.clone();
-        let finite = values.iter().all(|v| v.is_finite());
-        let (lo_v, hi_v) = values
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-                (a.min(v), b.max(v))
-            });
-        let range = (finite && hi_v > lo_v).then_some((lo_v, hi_v));
-        let range = range
-            .or(Some((lo_v - 0.5, lo_v + 0.5)))
-            .filter(|(a, b)| a.is_finite() && b.is_finite());
-        let label = if m.learns_orientations() {
-            "Q at t = 0"
-        } else {
-            "unary margin of grasp"
-        };
-        let colours = PointColours::continuous(values, range, label)?;
-        let mut hands: Vec<Polyline> = Vec::new();
-        let mut verdict = "no grasp".to_string();
-        if let Some(g) = plan.grasp
-            && let Some(pose) = mdp.pose(g.point, g.orientation)
-        {
-            let joints = outcome
-                .as_ref()
-                .map_or([FingerJoints::default(); 3], |o| o.closing.joints);
-            let colour = if outcome.as_ref().is_some_and(|o| o.success) {
-                Rgb([0, 158, 115])
-            } else {
-                Rgb([213, 94, 0])
-            };
-            hands = hand_polylines(hand, pose, spread, &joints, colour, 2.5)?;
-            verdict = match (&outcome, g.closes) {
-                (Some(o), _) if o.success => "success".into(),
-                (_, false) => "restarts at t = 2".into(),
-                _ => "failure".into(),
-            };
-        }
-        let framed: Vec<_> = view
-            .points()
-            .iter()
-            .copied()
-            .chain(hands.iter().flat_map(|h| h.points.iter().copied()))
-            .collect();
-        let picture = RenderView::framing(&framed, direction, FOV_Y.to_radians(), 800, 600)?;
-        let scene = Scene::new(view.points(), &colours)?
-            .with_normals(Some(view.normals()))?
-            .with_overlays(hands)?
-            .with_title(format!(
-                "{}: {label} on {} view {} (noise seed {}); grasp: {verdict}",
-                m.name(),
-                object.name,
-                t.view,
-                t.seed
-            ));
-        let stem = format!("table2_{}", m.name());
-        render.write_png(&scene, &picture, out.join(format!("{stem}.png")))?;
-        render.write_svg(&scene, &picture, out.join(format!("{stem}.svg")))?;
-        files.push(format!("{stem}.png"));
-        files.push(format!("{stem}.svg"));
+        let outcome = judge_grasp(truth, params.hand(), params.spread(), &mdp, plan.grasp)
+            .map_err(learner_error)?;
+        files.extend(write_plan_picture(
+            out,
+            &format!("table2_{}", m.name()),
+            *m,
+            object,
+            &view,
+            &mdp,
+            params,
+            &plan,
+            outcome.as_ref(),
+            &format!("view {} (noise seed {})", t.view, t.seed),
+        )?);
     }
     Ok(files)
 }
 
-fn report(run: &Run<'_>, plan_stats: &[(f64, f64)], table2: Option<&TestView>) -> String {
+fn report(run: &Run<'_>, timings: &Value, table2: Option<&TestView>) -> String {
     let mut md = String::new();
     let o = run.opts;
     let train_points: usize = run.train_views.iter().map(|v| v.points).sum();
@@ -1033,7 +1397,7 @@ fn report(run: &Run<'_>, plan_stats: &[(f64, f64)], table2: Option<&TestView>) -
          every state labelled by the expert). Tested on {} objects × {} views × {} noise seeds \
          (seed {}); a view with no visible handle point is not counted. A grasp succeeds iff \
          the hand closes and the success test on the true mesh passes. Every method runs with \
-         its documented defaults (`config.toml`); none was tuned for this run. Figures: \
+         its documented defaults (`parameters.toml`); none was tuned for this run. Figures: \
          `figure2.svg`{}; numbers: `metrics.json`.\n",
         command_line(),
         run.train_object.name,
@@ -1055,6 +1419,36 @@ fn report(run: &Run<'_>, plan_stats: &[(f64, f64)], table2: Option<&TestView>) -
             ""
         },
     );
+    let _ = writeln!(
+        md,
+        "## Paper claims\n\nEach verdict is computed from this run's numbers: a difference \
+         counts beyond {SIGNIFICANCE} standard errors (paired by view for the comparisons); \
+         within them, or with fewer than two counted views, it is inconclusive.\n"
+    );
+    let rows: Vec<Vec<String>> = run
+        .claims
+        .iter()
+        .map(|c| {
+            vec![
+                c.source.clone(),
+                c.claim.clone(),
+                c.measured.clone(),
+                format!("**{}**", c.verdict),
+            ]
+        })
+        .collect();
+    if rows.is_empty() {
+        let _ = writeln!(
+            md,
+            "`al-mrf` was not run: no claim of the paper is tested.\n"
+        );
+    } else {
+        md.push_str(&markdown_table(
+            &["paper", "claim", "our measurement", "verdict"],
+            &rows,
+        ));
+        md.push('\n');
+    }
     let _ = writeln!(md, "## Success rate per object\n");
     let mut headers: Vec<String> = vec!["method".into()];
     headers.extend(run.names.iter().cloned());
@@ -1090,7 +1484,7 @@ fn report(run: &Run<'_>, plan_stats: &[(f64, f64)], table2: Option<&TestView>) -
     let (expert_points, rule_points) = run
         .tests
         .iter()
-        .filter_map(|t| t.counted.as_ref())
+        .filter_map(|t| t.unit.counted.as_ref())
         .fold((0usize, 0usize), |(e, r), c| {
             (e + c.expert_points, r + c.rule_points)
         });
@@ -1115,7 +1509,7 @@ fn report(run: &Run<'_>, plan_stats: &[(f64, f64)], table2: Option<&TestView>) -
         .enumerate()
         .map(|(k, m)| {
             let mut counts = [0usize; 4];
-            for c in run.tests.iter().filter_map(|t| t.counted.as_ref()) {
+            for c in run.tests.iter().filter_map(|t| t.unit.counted.as_ref()) {
                 let o = &c.methods[k];
                 let i = if o.success() {
                     3
@@ -1192,17 +1586,30 @@ fn report(run: &Run<'_>, plan_stats: &[(f64, f64)], table2: Option<&TestView>) -
             };
         }
     }
-    let _ = writeln!(md, "\n## Times\n");
+    let _ = writeln!(
+        md,
+        "\n## Times\n\nTimings of this invocation (`timings.json`; none of them is in \
+         `metrics.json`); a learning time is `–` where the model was loaded from the run \
+         folder (resumed or merged). Units computed: {}, loaded: {}; wall time {:.1} s.\n",
+        timings["units_computed"],
+        timings["units_loaded"],
+        timings["wall_seconds"].as_f64().unwrap_or(0.0)
+    );
     let rows: Vec<Vec<String>> = run
         .methods
         .iter()
-        .enumerate()
-        .map(|(k, m)| {
+        .map(|m| {
+            let t = &timings["methods"][m.name()];
+            let f = |key: &str, d: usize| {
+                t[key]
+                    .as_f64()
+                    .map_or("–".to_string(), |x| format!("{x:.d$}"))
+            };
             vec![
                 format!("`{}`", m.name()),
-                format!("{:.2}", run.learn_seconds[k]),
-                format!("{:.3}", plan_stats[k].0),
-                format!("{:.3}", plan_stats[k].1),
+                f("learn_seconds", 2),
+                f("plan_seconds_mean", 3),
+                f("plan_seconds_max", 3),
             ]
         })
         .collect();
@@ -1215,21 +1622,16 @@ fn report(run: &Run<'_>, plan_stats: &[(f64, f64)], table2: Option<&TestView>) -
         ],
         &rows,
     ));
-    let build: Vec<f64> = run
-        .tests
-        .iter()
-        .filter_map(|t| t.counted.as_ref().map(|c| c.build_seconds))
-        .collect();
-    if !build.is_empty() {
+    if let Some(b) = timings["build_seconds_mean"].as_f64() {
         let _ = writeln!(
             md,
-            "\nBuilding a test view's MDP (approaches, closings, features, graphs) took {:.3} s \
+            "\nBuilding a test view's MDP (approaches, closings, features, graphs) took {b:.3} s \
              on average; planning starts from the built MDP. Test views ran in parallel, so \
-             per-view times include the other threads' contention. Preparing the training \
-             views took {:.2} s.",
-            build.iter().sum::<f64>() / build.len() as f64,
-            run.data_seconds
+             per-view times include the other threads' contention."
         );
+    }
+    if let Some(d) = run.timings.data_seconds {
+        let _ = writeln!(md, "\nPreparing the training views took {d:.2} s.");
     }
     if let Some(t) = table2 {
         let _ = writeln!(

@@ -144,6 +144,15 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Reuse a learned grasp model (`models/<method>.mfpm` of `mfp grasp --out`) on an
+    /// object: plan a grasp per view and judge it on the true mesh.
+    Plan {
+        #[command(flatten)]
+        opts: mfp::grasp_plan::PlanOptions,
+        /// Print one JSON object as the last line of stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Restore a noisy synthetic image with every minimiser and compare them (a first run).
     Demo {
         /// Output folder for the images (PGM) and `metrics.json`.
@@ -271,6 +280,7 @@ fn run(cli: Cli, explicit: &[String]) -> Result<(serde_json::Value, bool), CliEr
             let r = mfp::reproduce::merge(&out, &parts)?;
             Ok((if json { r.json } else { r.summary }, json))
         }
+        Command::Plan { opts, json } => Ok((mfp::grasp_plan::plan(&opts)?, json)),
         Command::Demo {
             out,
             side,

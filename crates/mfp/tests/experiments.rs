@@ -455,9 +455,16 @@ fn grasp_json_contract_files_and_thread_independence() {
         "thread-count independent"
     );
 
-    let metrics: Value = serde_json::from_str(&read(&out.join("metrics.json"))).unwrap();
+    let metrics_text = read(&out.join("metrics.json"));
+    let metrics: Value = serde_json::from_str(&metrics_text).unwrap();
     assert_eq!(metrics["methods"], v["methods"]);
     assert_eq!(metrics["training"]["demonstrations"].as_u64(), Some(6));
+    // Timings and the command line live in timings.json, never in metrics.json.
+    assert!(!metrics_text.contains("seconds"), "metrics.json holds a timing");
+    assert!(!metrics_text.contains("--out"), "metrics.json holds the command line");
+    let timings: Value = serde_json::from_str(&read(&out.join("timings.json"))).unwrap();
+    assert!(timings["wall_seconds"].as_f64().unwrap() > 0.0);
+    assert!(timings["command"].as_str().unwrap().contains("grasp"));
     let views = metrics["test_views"].as_array().unwrap();
     assert_eq!(views.len(), 2);
     // The per-view outcomes add up to the rates.
@@ -471,12 +478,8 @@ fn grasp_json_contract_files_and_thread_independence() {
             v["methods"][name]["mean"].as_f64(),
             "{name}"
         );
-        assert!(
-            metrics["method_details"][name]["learn_seconds"]
-                .as_f64()
-                .unwrap()
-                >= 0.0
-        );
+        assert!(timings["methods"][name]["learn_seconds"].as_f64().unwrap() >= 0.0);
+        assert!(out.join(format!("models/{name}.mfpm")).is_file(), "{name}");
         // A success is a closing grasp at a point where the expert, judging on the same true
         // mesh, has a successful orientation too.
         for w in views.iter().filter(|w| w["counted"] == true) {
@@ -499,13 +502,25 @@ fn grasp_json_contract_files_and_thread_independence() {
         assert!(out.join(format!("table2_{m}.png")).exists(), "table2 {m}");
         assert!(out.join(format!("table2_{m}.svg")).exists(), "table2 {m}");
     }
+    // config.toml is the canonical config (the options, readable back with --config);
+    // parameters.toml lists every parameter.
     let config: toml::Table = toml::from_str(&read(&out.join("config.toml"))).unwrap();
-    assert_eq!(config["run"]["views"].as_integer(), Some(2));
+    assert_eq!(config["views"].as_integer(), Some(2));
+    assert_eq!(config["train"].as_str(), Some("procedural:mug:5"));
+    let params: toml::Table = toml::from_str(&read(&out.join("parameters.toml"))).unwrap();
+    assert_eq!(params["run"]["views"].as_integer(), Some(2));
     let report = read(&out.join("report.md"));
     for m in GRASP_METHODS {
         assert!(report.contains(m), "report.md names {m}");
     }
     assert!(report.contains("target of 0.7"));
+    assert!(report.contains("## Paper claims"));
+    // One counted view: too few for any verdict but "inconclusive".
+    let claims = metrics["claims"].as_array().unwrap();
+    assert_eq!(claims.len(), 5);
+    for c in claims {
+        assert_eq!(c["verdict"], "inconclusive", "{c}");
+    }
 }
 
 #[test]
