@@ -1105,7 +1105,7 @@ mod tests {
             Ok(out)
         };
         let ctx = RunContext::ephemeral();
-        let run = run_method(&ctx, "toy", 0..2, 4, 7, |r| Some(r.reward_per_step), &trial).unwrap();
+        let run = run_method(&ctx, "toy", 0..2, 4, 7, |r| Some(r.reward_per_step), trial).unwrap();
         // Trial 0: 0, .1, .2, .3; trial 1: .1, .2, .3, .4.
         assert_eq!(run.curve.len(), 4);
         assert!((run.curve.mean[0] - 0.05).abs() < 1e-12);

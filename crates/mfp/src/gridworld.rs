@@ -192,6 +192,9 @@ pub struct GridworldResult {
     pub summary: Value,
 }
 
+/// One method's trials on one family: its ε (`None` for values-only), its name and units.
+type MethodUnits = (Option<f64>, String, Vec<TrialUnit>);
+
 /// One family's runs.
 struct FamilyRuns {
     family: GridFamily,
@@ -273,7 +276,7 @@ pub fn run(opts: &GridworldOptions, args: &RunArgs) -> Result<Outcome, CliError>
 
     let episodes = opts.episodes;
     let range = ctx.trials(trials);
-    let mut units: Vec<Vec<(Option<f64>, String, Vec<TrialUnit>)>> = Vec::new();
+    let mut units: Vec<Vec<MethodUnits>> = Vec::new();
     for (family, params) in &grids {
         let mut fam = Vec::new();
         for (e, search, _) in &methods {
