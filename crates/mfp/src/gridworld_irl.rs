@@ -374,7 +374,7 @@ fn label_prefixes(grid: &Gridworld, demos: &[Trajectory]) -> Vec<Trajectory> {
 pub enum LearnedModel {
     /// An AL-MRF model (its weights `w = (θ, λ, μ)` and switches; the learning report, which
     /// holds wall time, is not kept): plans with Algorithm 2 ([`AlMrf::plan`]).
-    AlMrf(AlMrf),
+    AlMrf(Box<AlMrf>),
     /// MaxEnt IRL's reward weights θ (reward `θ·φ`): plans by hard backward induction
     /// ([`MaxEntIrl::plan`]).
     MaxEntReward {
@@ -532,7 +532,7 @@ fn learn_policy(
             let policy = learned.plan(&p.mdp)?.policy;
             // The same model without its report (wall time): plans the same policy.
             let kept = AlMrf::from_weights(learned.dim(), &params, learned.weights().to_vec())?;
-            (policy, LearnedModel::AlMrf(kept))
+            (policy, LearnedModel::AlMrf(Box::new(kept)))
         }
     })
 }
@@ -624,7 +624,6 @@ fn run_trial(
 /// The trials `ids` of one family as the units `<family>/<kind>/<i>` of `ctx`, in parallel:
 /// loaded when stored (resume, merge), computed otherwise. The results in the order of `ids`,
 /// or the first trial's error in that order.
-#[allow(clippy::too_many_arguments)]
 fn run_units(
     ctx: &RunContext,
     kind: &str,
@@ -1103,7 +1102,7 @@ fn claims<'a>(demos: &[usize], results: &'a [FamilyResult]) -> Vec<Claim> {
     let rough = find(GridFamily::Rough).and_then(|f| Some((f, gain(f)?)));
     if let Some((f, (al, me, (_, cmp)))) = smooth {
         out.push(Claim {
-            source: "§4, §5.2 (gridworld protocol ours)".into(),
+            source: "§4, §5.2; the gridworld protocol is ours".into(),
             claim: format!(
                 "Where the expert's policy is smooth, AL-MRF needs fewer demonstrations than \
                  MaxEnt IRL: on the smooth family, from few demonstrations (n ≤ {FEW_DEMOS}), its \
@@ -1116,7 +1115,7 @@ fn claims<'a>(demos: &[usize], results: &'a [FamilyResult]) -> Vec<Claim> {
     if let (Some((_, (_, _, (ms, _)))), Some((f, (al, me, (mr, _))))) = (smooth, rough) {
         let cmp = experiment::compare(&ms, &mr, true);
         out.push(Claim {
-            source: "§4, §5.2 (gridworld protocol ours)".into(),
+            source: "§4, §5.2; the gridworld protocol is ours".into(),
             claim: "AL-MRF's advantage comes from the smoothness of the expert's policy: on the \
                     non-smooth family, where the best action changes from cell to cell, its \
                     advantage over MaxEnt IRL from few demonstrations is smaller than on the \
@@ -1141,7 +1140,7 @@ fn claims<'a>(demos: &[usize], results: &'a [FamilyResult]) -> Vec<Claim> {
         let all: Vec<usize> = (0..demos.len()).collect();
         let (_, cmp) = paired_over(al, l0, &all);
         out.push(Claim {
-            source: "§4, Eq. 3 (the pairwise terms λ, μ)".into(),
+            source: "§4, Eq. 3: the pairwise terms λ, μ".into(),
             claim: "The MRF term helps: on the smooth family AL-MRF's policy is better than that \
                     of its ablation with λ = 0 (no pairwise terms), learned from the same \
                     demonstrations"
@@ -1152,6 +1151,9 @@ fn claims<'a>(demos: &[usize], results: &'a [FamilyResult]) -> Vec<Claim> {
     }
     out
 }
+
+/// Named sections of `parameters.toml`, each a list of entries.
+type Sections = Vec<(String, Vec<(&'static str, TomlValue)>)>;
 
 /// What a complete run writes to `--out` (module docs, "Files").
 struct Written<'a> {
@@ -1165,9 +1167,9 @@ struct Written<'a> {
 impl Written<'_> {
     /// The sections of `parameters.toml` (and `metrics.json`'s `"parameters"`): every parameter
     /// of the run, of each family and of each method at its chosen `l2`.
-    fn parameters(&self) -> Result<Vec<(String, Vec<(&'static str, TomlValue)>)>, CliError> {
+    fn parameters(&self) -> Result<Sections, CliError> {
         let (opts, s) = (self.opts, self.setup);
-        let mut sections: Vec<(String, Vec<(&'static str, TomlValue)>)> = vec![(
+        let mut sections: Sections = vec![(
             "run".into(),
             vec![
                 ("irl", TomlValue::Bool(true)),
@@ -1281,6 +1283,14 @@ impl Written<'_> {
             figures.push(format!("{stem}.png"));
         }
 
+        // The models of this run only: none left from an earlier run in this folder.
+        let models = out.join(MODELS_DIR);
+        if models.exists() {
+            std::fs::remove_dir_all(&models).map_err(|source| CliError::Io {
+                path: models.clone(),
+                source,
+            })?;
+        }
         for f in self.results {
             for m in &f.models {
                 let path = model_path(out, &m.family, &m.method);
