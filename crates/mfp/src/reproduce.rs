@@ -616,14 +616,15 @@ fn report(preset: &str, ran: &[Ran], seconds: f64) -> String {
                 .iter()
                 .map(|c| {
                     vec![
-                        escape_cell(&format!("{} ({})", c.claim, c.source)),
+                        escape_cell(&c.claim),
+                        escape_cell(&c.source),
                         escape_cell(&c.measured),
                         format!("**{}**", c.verdict),
                     ]
                 })
                 .collect();
             md.push_str(&markdown_table(
-                &["paper claim", "our measurement", "verdict"],
+                &["paper claim", "where", "our measurement", "verdict"],
                 &rows,
             ));
         }

@@ -149,7 +149,7 @@ fn a_tiny_reproduction_writes_a_report_and_merges_bit_identically() {
         // Each experiment's config reads back through `mfp config`'s keys.
         assert!(whole.join(e).join("config.toml").is_file());
     }
-    assert!(report.contains("| paper claim | our measurement | verdict |"));
+    assert!(report.contains("| paper claim | where | our measurement | verdict |"));
     // The effective config reads back: rerunning with it and --resume computes nothing.
     let again = last_json(&mfp(&[
         "reproduce",
