@@ -497,7 +497,7 @@ pub fn run(opts: &GraspOptions, args: &RunArgs) -> Result<Outcome, CliError> {
     // only when one of them must be computed.
     let mut training: Option<Vec<GraspTrainingView>> = None;
     let build_training = |training: &mut Option<Vec<GraspTrainingView>>,
-                              data_seconds: &mut Option<f64>|
+                          data_seconds: &mut Option<f64>|
      -> Result<Vec<TrainView>, CliError> {
         let clock = Instant::now();
         let (views, data) = training_set(&st.train_object, &st.params, st.success, opts)?;
@@ -1644,4 +1644,154 @@ fn report(run: &Run<'_>, timings: &Value, table2: Option<&TestView>) -> String {
         );
     }
     md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A counted view on which each method of `success` succeeds or fails.
+    fn view(object: usize, index: usize, success: &[bool]) -> TestView {
+        let methods = success
+            .iter()
+            .map(|&s| MethodOutcome {
+                grasp: Some(Grasp {
+                    point: 0,
+                    orientation: 0,
+                    closes: true,
+                }),
+                outcome: Some(Judgement {
+                    success: s,
+                    approach_clear: true,
+                    fingers_touch: s,
+                    contacts_on_handle: s,
+                    margin: Some(0.1),
+                }),
+                plan_seconds: 0.0,
+                graspable_point: true,
+            })
+            .collect();
+        TestView {
+            object,
+            seed: 0,
+            view: index,
+            unit: ViewUnit {
+                points: 10,
+                handle_points: 3,
+                counted: Some(Counted {
+                    build_seconds: 0.0,
+                    expert_can: true,
+                    expert_points: 1,
+                    rule_points: 1,
+                    methods,
+                }),
+            },
+        }
+    }
+
+    fn verdict_of<'a>(claims: &'a [Claim], needle: &str) -> &'a Claim {
+        claims
+            .iter()
+            .find(|c| c.claim.contains(needle))
+            .unwrap_or_else(|| panic!("no claim about {needle}: {claims:?}"))
+    }
+
+    const METHODS: [GraspMethod; 4] = [
+        GraspMethod::AlMrf,
+        GraspMethod::MaxEntIrl,
+        GraspMethod::Logistic,
+        GraspMethod::AlMrfLambda0,
+    ];
+
+    #[test]
+    fn claims_follow_the_numbers() {
+        // Over 8 views on two objects: AL-MRF succeeds on 1, MaxEnt IRL on all 8, logistic
+        // regression on the same one as AL-MRF, the ablation on none.
+        let tests: Vec<TestView> = (0..8)
+            .map(|i| view(i / 4, i % 4, &[i == 0, true, i == 0, false]))
+            .collect();
+        let rates = Rates::new(&tests, 2, METHODS.len());
+        let claims = paper_claims(&METHODS, &tests, &rates);
+        // MaxEnt IRL wins on 7 views of 8, paired difference −0.875 ± 0.125: far beyond 2 s.e.
+        let c = verdict_of(&claims, "MaxEnt IRL");
+        assert_eq!(c.verdict, Verdict::NotReproduced, "{c:?}");
+        assert!(c.measured.contains("-0.875"), "{}", c.measured);
+        // Identical outcomes: no difference at all, inconclusive.
+        assert_eq!(
+            verdict_of(&claims, "logistic").verdict,
+            Verdict::Inconclusive
+        );
+        // One win in eight, no loss: +0.125 ± 0.125, within noise.
+        assert_eq!(verdict_of(&claims, "λ = 0").verdict, Verdict::Inconclusive);
+        // The AMN was not run: no claim about it.
+        assert!(claims.iter().all(|c| !c.claim.contains("AMN")));
+        // The mean rate: object 0 at 1/4, object 1 at 0, mean 0.125, far below 0.7.
+        let t = verdict_of(&claims, "high level");
+        assert_eq!(t.verdict, Verdict::NotReproduced, "{t:?}");
+        assert!(t.measured.contains("0.125"), "{}", t.measured);
+        assert!(t.measured.contains("ceiling"), "{}", t.measured);
+    }
+
+    #[test]
+    fn clear_wins_reproduce_and_one_view_tells_nothing() {
+        // AL-MRF succeeds everywhere, the others nowhere.
+        let tests: Vec<TestView> = (0..6)
+            .map(|i| view(0, i, &[true, false, false, false]))
+            .collect();
+        let rates = Rates::new(&tests, 1, METHODS.len());
+        let claims = paper_claims(&METHODS, &tests, &rates);
+        assert_eq!(claims.len(), 4);
+        for c in &claims {
+            assert_eq!(c.verdict, Verdict::Reproduced, "{c:?}");
+        }
+        // A single counted view: every verdict inconclusive, whatever it shows.
+        let one = vec![view(0, 0, &[true, false, false, false])];
+        let rates = Rates::new(&one, 1, METHODS.len());
+        for c in paper_claims(&METHODS, &one, &rates) {
+            assert_eq!(c.verdict, Verdict::Inconclusive, "{c:?}");
+        }
+        // Without AL-MRF there is nothing to claim.
+        assert!(paper_claims(&METHODS[1..], &tests, &rates).is_empty());
+    }
+
+    #[test]
+    fn view_units_decode_back_and_refuse_garbage() {
+        let unit = view(0, 0, &[true, false]).unit;
+        let bytes = postcard::to_stdvec(&unit).unwrap();
+        assert_eq!(decode_view_unit(&bytes).unwrap(), unit);
+        for n in 0..bytes.len() {
+            assert!(decode_view_unit(&bytes[..n]).is_err(), "{n}");
+        }
+        let mut more = bytes.clone();
+        more.push(0);
+        assert!(decode_view_unit(&more).is_err());
+    }
+
+    #[test]
+    fn stored_models_carry_no_seconds() {
+        let params = GraspMethod::Logistic
+            .almrf_params()
+            .unwrap()
+            .check()
+            .unwrap();
+        let w: Vec<f64> = (0..envs::grasp::R1_DIM)
+            .map(|i| i as f64 * 0.1 - 0.3)
+            .collect();
+        let model = GraspModel::Classifier {
+            method: GraspMethod::Logistic,
+            model: apprentice::AlMrf::from_weights(envs::grasp::R1_DIM, &params, w).unwrap(),
+        };
+        // The same model as a learning would leave it: its report records seconds.
+        let mut v = serde_json::to_value(&model).unwrap();
+        v["Classifier"]["model"]["report"]["seconds"] = json!(1.25);
+        let learned: GraspModel = serde_json::from_value(v).unwrap();
+        assert_eq!(learned.almrf_report().unwrap().seconds, 1.25);
+        let stripped = without_timings(learned);
+        assert_eq!(stripped.almrf_report().unwrap().seconds, 0.0);
+        assert_eq!(stripped, model, "nothing but the seconds changes");
+        assert_eq!(
+            postcard::to_stdvec(&stripped).unwrap(),
+            postcard::to_stdvec(&model).unwrap()
+        );
+    }
 }
