@@ -26,11 +26,14 @@
 //! The run checks the paper's claims of §5.1 (Figure 1) on its own numbers, by the rule of
 //! [`crate::experiment`] (paired differences beyond [`crate::experiment::SIGNIFICANCE`]
 //! standard errors), into `Outcome::claims` and the report's "Paper claims" table: (a) the MRF
-//! prior learns faster (AUC) than λ = 0 at every ε; (b) the smaller ε, the faster; (c) the
+//! prior learns faster (AUC) than λ = 0 — reproduced when every ε is clearly faster, not
+//! reproduced when none is and some ε is clearly slower, inconclusive otherwise; (b) the
+//! smaller ε, the faster — reproduced when the AUC orders with ε and every step between
+//! neighbouring ε is clear, not reproduced when a step goes clearly the other way; (c) the
 //! swing-up is learned — the best ε's final reward per step against [`TARGET_LEVEL`] (the
 //! paper's Figure 1 shows a high level but gives no number: the level is ours, issue 5's
-//! target); (d) against the cross-entropy method (our baseline, not the paper's). A run of one
-//! trial has no standard error: every claim is inconclusive.
+//! target); (d) against the cross-entropy method (our baseline, not the paper's), the best ε
+//! by AUC. A run of one trial has no standard error: every claim is inconclusive.
 //!
 //! # Runs (`--out DIR`, `--shard`, `--resume`, `mfp merge`)
 //! Trial `i` of method `m` is the unit `<m>/<i>` of the run ([`crate::runs`]), its payload the
@@ -433,11 +436,11 @@ pub fn run(opts: &CartpoleOptions, args: &RunArgs) -> Result<Outcome, CliError> 
     }
     summary["computed"] = json!(ctx.computed());
     summary["loaded"] = json!(ctx.loaded());
-    summary["claims"] = Value::Object(
+    summary["claims"] = json!(
         claims
             .iter()
-            .map(|c| (c.claim.clone(), json!(c.verdict.to_string())))
-            .collect(),
+            .map(|c| format!("{}: {}", c.verdict, c.claim))
+            .collect::<Vec<_>>()
     );
     Ok(Outcome {
         experiment: EXPERIMENT,

@@ -370,11 +370,11 @@ pub fn run(opts: &GridworldOptions, args: &RunArgs) -> Result<Outcome, CliError>
     }
     summary["computed"] = json!(ctx.computed());
     summary["loaded"] = json!(ctx.loaded());
-    summary["claims"] = Value::Object(
+    summary["claims"] = json!(
         claims
             .iter()
-            .map(|c| (c.claim.clone(), json!(c.verdict.to_string())))
-            .collect(),
+            .map(|c| format!("{}: {}", c.verdict, c.claim))
+            .collect::<Vec<_>>()
     );
     Ok(Outcome {
         experiment: EXPERIMENT,
