@@ -1067,7 +1067,7 @@ fn measured_text(
     };
     format!(
         "{} family, n ∈ {{{}}}: `{}` − `{}` = {:+.3} ± {:.3} (normalised value, mean over those \
-         n, paired by trial, {} trials; {:.3} against {:.3}); per n: {}",
+         n, paired by trial, {} trials; {:.3} against {:.3}); {}",
         family_name(fam.family),
         list(ks.iter().map(|&k| demos[k])),
         a.method.name(),
@@ -1078,7 +1078,7 @@ fn measured_text(
         mean_of(a),
         mean_of(b),
         ks.iter()
-            .map(|&k| format!("{}: {:+.3} ± {:.3}", demos[k], per_n[k].0, per_n[k].1))
+            .map(|&k| format!("n = {}: {:+.3} ± {:.3}", demos[k], per_n[k].0, per_n[k].1))
             .collect::<Vec<_>>()
             .join(", ")
     )
