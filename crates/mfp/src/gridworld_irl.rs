@@ -958,7 +958,7 @@ pub fn run(opts: &GridworldOptions, args: &RunArgs) -> Result<Outcome, CliError>
         "methods": Value::Object(summary_methods),
         "claims": claims
             .iter()
-            .map(|c| json!({"claim": c.claim, "verdict": c.verdict}))
+            .map(|c| format!("{}: {}", c.verdict, c.claim))
             .collect::<Vec<_>>(),
     });
     let mut figures = Vec::new();
