@@ -38,6 +38,20 @@
 //!   their success indicators paired by view (the same clouds), its mean ± standard error,
 //!   and a verdict when it exceeds [`crate::experiment::SIGNIFICANCE`] standard errors; and
 //!   whether AL-MRF's mean reaches the target of 0.7.
+//! - **The paper's claims** (`Outcome.claims`, the "Paper claims" table of `report.md`), each
+//!   verdict computed from the numbers by that rule, none written in advance: §5.2 and
+//!   Figure 2 — AL-MRF's success rate on unseen objects is higher than MaxEnt IRL's, the
+//!   AMN's and logistic regression's (paired by view); the neighbourhood term matters (AL-MRF
+//!   against its ablation λ = 0); AL-MRF's mean success rate reaches the target
+//!   [`TARGET_RATE`] (its mean of per-object rates `r̄ = Σ_o r_o / K` with the standard error
+//!   `√(Σ_o r_o(1 − r_o)/n_o) / K`, the binomial error of each object's `n_o` counted views,
+//!   against the level; the expert ceiling beside it). Reproduced beyond the significance
+//!   in the claimed direction, not reproduced beyond it in the other, inconclusive within it
+//!   or with fewer than two counted views. A claim about a method that was not run is left
+//!   out.
+//! - **Saved models.** `mfp plan` ([`crate::grasp_plan`]) reuses `models/<method>.mfpm` on
+//!   any object; test view `v` of noise seed `k` is its view `v` with the capture seed
+//!   [`capture_seed`]`(seed, k) = seed + 1 + k`.
 //! - **Parallelism.** The test views run in parallel (rayon), each from its own seed, and the
 //!   results are collected in order: the numbers are the same whatever the thread count
 //!   (timings aside).
