@@ -611,7 +611,7 @@ fn claims(
                 text,
                 format!(
                     "The best ε by final level, {}, ends at {} reward per step (mean of the last \
-                     {} episodes of {}, `{}` plant); against {TARGET_LEVEL}: {}.",
+                     {} episodes of {}, `{}` plant); against {TARGET_LEVEL}: {}",
                     best.name,
                     fmt_ms(&best.summary.final_level, 3),
                     best.summary.final_episodes,
@@ -1027,5 +1027,87 @@ mod tests {
         for bad in ["sarsa", "mrf-eps-", "mrf-eps--1", "mrf-eps-x"] {
             assert!(parse_methods(&[bad.into()], &eps).is_err(), "{bad}");
         }
+    }
+
+    /// A method whose trial `t` has the flat curve `levels[t]` (reward per step) over 20
+    /// episodes.
+    fn flat(name: &str, levels: &[f64]) -> MethodRun {
+        let units = levels
+            .iter()
+            .map(|&v| TrialUnit {
+                records: (0..20)
+                    .map(|k| EpisodeRecord::new(k, v, 1, 1, false))
+                    .collect(),
+                seconds: 0.0,
+            })
+            .collect();
+        MethodRun::from_units(name, units, 20, |r| Some(r.reward_per_step)).unwrap()
+    }
+
+    fn verdicts(runs: &[MethodRun]) -> Vec<Verdict> {
+        let summaries: Vec<Summary> = runs
+            .iter()
+            .map(|r| summarise(r, &REACH_LEVELS, true).unwrap())
+            .collect();
+        let trials = runs[0].records.len();
+        claims(&CartpoleOptions::default(), trials, runs, &summaries)
+            .iter()
+            .map(|c| c.verdict)
+            .collect()
+    }
+
+    #[test]
+    fn claims_follow_the_numbers() {
+        use Verdict::{Inconclusive, NotReproduced, Reproduced};
+        // Paired differences well beyond two standard errors everywhere: ε = 0.05 above
+        // ε = 0.1 above values-only, 0.05 ends near 0.62 (above 0.5) and beats cem.
+        let good = [
+            flat("mrf-eps-0.05", &[0.60, 0.62, 0.64]),
+            flat("mrf-eps-0.1", &[0.40, 0.43, 0.41]),
+            flat("values-only", &[0.10, 0.12, 0.11]),
+            flat("cem", &[0.30, 0.20, 0.25]),
+        ];
+        assert_eq!(
+            verdicts(&good),
+            [Reproduced, Reproduced, Reproduced, Reproduced]
+        );
+        // λ = 0 clearly ahead of both ε, the larger ε clearly faster, every level far below
+        // 0.5, and cem clearly ahead.
+        let bad = [
+            flat("mrf-eps-0.05", &[0.10, 0.12, 0.11]),
+            flat("mrf-eps-0.1", &[0.20, 0.23, 0.21]),
+            flat("values-only", &[0.40, 0.43, 0.41]),
+            flat("cem", &[0.60, 0.62, 0.64]),
+        ];
+        assert_eq!(
+            verdicts(&bad),
+            [NotReproduced, NotReproduced, NotReproduced, NotReproduced]
+        );
+        // Within noise: the paired differences change sign from trial to trial.
+        let noise = [
+            flat("mrf-eps-0.05", &[0.50, 0.30, 0.52]),
+            flat("mrf-eps-0.1", &[0.40, 0.45, 0.42]),
+            flat("values-only", &[0.30, 0.50, 0.55]),
+            flat("cem", &[0.50, 0.30, 0.40]),
+        ];
+        assert_eq!(
+            verdicts(&noise),
+            [Inconclusive, Inconclusive, Inconclusive, Inconclusive]
+        );
+        // One trial has no standard error: no verdict.
+        let one: Vec<MethodRun> = good
+            .iter()
+            .map(|r| flat(&r.name, &[r.curve.mean[0]]))
+            .collect();
+        assert!(verdicts(&one).iter().all(|v| *v == Inconclusive));
+        // Without values-only and cem, their claims are inconclusive, saying so.
+        let summaries: Vec<Summary> = good[..2]
+            .iter()
+            .map(|r| summarise(r, &REACH_LEVELS, true).unwrap())
+            .collect();
+        let c = claims(&CartpoleOptions::default(), 3, &good[..2], &summaries);
+        assert_eq!(c[0].verdict, Inconclusive);
+        assert!(c[0].measured.contains("not run"));
+        assert_eq!(c[3].verdict, Inconclusive);
     }
 }

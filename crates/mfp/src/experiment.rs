@@ -765,6 +765,8 @@ fn verdict_word(c: &Comparison, better: &str, worse: &str) -> String {
 pub fn fmt_diff(c: &Comparison, d: usize) -> String {
     let z = if c.z.is_finite() {
         format!("{:.1}", c.z)
+    } else if c.z < 0.0 {
+        "−∞".to_string()
     } else {
         "∞".to_string()
     };

@@ -710,3 +710,81 @@ fn report(o: &Outputs<'_>) -> String {
     }
     md
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A method whose trial `t` has the flat regret `levels[t]` over 20 episodes.
+    fn flat(name: &str, levels: &[f64]) -> MethodRun {
+        let units = levels
+            .iter()
+            .map(|&v| TrialUnit {
+                records: (0..20)
+                    .map(|k| {
+                        let mut r = policy_search::EpisodeRecord::new(k, 0.0, 1, 1, false);
+                        r.regret = Some(v);
+                        r
+                    })
+                    .collect(),
+                seconds: 0.0,
+            })
+            .collect();
+        MethodRun::from_units(name, units, 20, |r| r.regret).unwrap()
+    }
+
+    fn family(f: GridFamily, mrf: &[f64], base: &[f64]) -> FamilyRuns {
+        let n = family_name(f);
+        let runs = vec![
+            (Some(0.08), flat(&format!("{n}/mrf-eps-0.08"), mrf)),
+            (None, flat(&format!("{n}/values-only"), base)),
+        ];
+        let summaries = runs
+            .iter()
+            .map(|(_, r)| summarise(r, &[REGRET_TOLERANCE], false).unwrap())
+            .collect();
+        FamilyRuns {
+            family: f,
+            params: GridFamilyParams::new(f, 3, 3).check().unwrap(),
+            runs,
+            summaries,
+        }
+    }
+
+    fn verdicts(all: &[FamilyRuns]) -> Vec<Verdict> {
+        claims(&GridworldOptions::default(), 3, all)
+            .iter()
+            .map(|c| c.verdict)
+            .collect()
+    }
+
+    #[test]
+    fn claims_follow_the_numbers() {
+        use Verdict::{Inconclusive, NotReproduced, Reproduced};
+        let low = [0.10, 0.12, 0.11];
+        let high = [0.40, 0.43, 0.41];
+        let mixed = [0.30, 0.10, 0.20];
+        // The prior lowers the regret on the smooth family and raises it on the other.
+        let expected = [
+            family(GridFamily::Smooth, &low, &high),
+            family(GridFamily::Rough, &high, &low),
+        ];
+        assert_eq!(verdicts(&expected), [Reproduced, Reproduced]);
+        // It raises the regret on the smooth family and lowers it on the other.
+        let reversed = [
+            family(GridFamily::Smooth, &high, &low),
+            family(GridFamily::Rough, &low, &high),
+        ];
+        assert_eq!(verdicts(&reversed), [NotReproduced, NotReproduced]);
+        // Within noise: no verdict on the smooth family, "no clear difference" on the other.
+        let noise = [
+            family(GridFamily::Smooth, &mixed, &[0.20, 0.20, 0.20]),
+            family(GridFamily::Rough, &mixed, &[0.20, 0.20, 0.20]),
+        ];
+        assert_eq!(verdicts(&noise), [Inconclusive, Reproduced]);
+        // A family that was not run: inconclusive.
+        let c = claims(&GridworldOptions::default(), 3, &expected[1..]);
+        assert_eq!(c[0].verdict, Inconclusive);
+        assert!(c[0].measured.contains("not run"));
+    }
+}
