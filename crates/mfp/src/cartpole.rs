@@ -189,7 +189,8 @@ pub struct CartpoleOptions {
     /// The paper's setting: 50 trials.
     #[arg(long)]
     pub full: bool,
-    /// Output folder for metrics.json, figure1.{svg,png}, config.toml and report.md.
+    /// Output folder (the run folder): config.toml, metrics.json, figure1.{svg,png},
+    /// parameters.toml, timings.json, report.md and the stored trials.
     #[arg(long)]
     #[serde(skip)]
     pub out: Option<PathBuf>,

@@ -139,8 +139,9 @@ pub struct GridworldOptions {
     /// 50 trials.
     #[arg(long)]
     pub full: bool,
-    /// Output folder for metrics.json, regret_FAMILY.{svg,png}, config.toml and report.md
-    /// (with --irl: irl_FAMILY.{svg,png}).
+    /// Output folder (the run folder): config.toml, metrics.json, regret_FAMILY.{svg,png}
+    /// (with --irl: irl_FAMILY.{svg,png}), parameters.toml, timings.json, report.md and the
+    /// stored trials.
     #[arg(long)]
     #[serde(skip)]
     pub out: Option<PathBuf>,
