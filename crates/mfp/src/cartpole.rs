@@ -13,7 +13,7 @@
 //!   trial seeds; nothing is tuned here, so no method is weakened for the comparison.
 //! - **ε** defaults to 0.05, 0.1 and 0.2: the search's default ε (0.1, in reward units per
 //!   transition) and a factor of two either side.
-//! - **Trials** default to 10 of 200 episodes (the issue's default episode budget);
+//! - **Trials** default to 10 of 200 episodes (the default episode budget);
 //!   `--full` runs the paper's 50 trials (an explicit `--trials` wins over `--full`). Trial
 //!   `i` of every method has the same seed ([`crate::experiment`]).
 //! - **The reference** is the plant's hand-designed controller (energy pumping and a linear
@@ -31,8 +31,7 @@
 //! smaller ε, the faster — reproduced when the AUC orders with ε and every step between
 //! neighbouring ε is clear, not reproduced when a step goes clearly the other way; (c) the
 //! swing-up is learned — the best ε's final reward per step against [`TARGET_LEVEL`] (the
-//! paper's Figure 1 shows a high level but gives no number: the level is ours, issue 5's
-//! target); (d) against the cross-entropy method (our baseline, not the paper's), the best ε
+//! paper's Figure 1 shows a high level but gives no number: the level is our target); (d) against the cross-entropy method (our baseline, not the paper's), the best ε
 //! by AUC. A run of one trial has no standard error: every claim is inconclusive.
 //!
 //! # Runs (`--out DIR`, `--shard`, `--resume`, `mfp merge`)
@@ -80,7 +79,7 @@ pub const EXPERIMENT: &str = "cartpole";
 pub const FIGURE: &str = "figure1";
 /// Reward levels of "episodes to reach" in the summaries.
 pub const REACH_LEVELS: [f64; 2] = [0.3, 0.5];
-/// The issue's target: Algorithm 1's best ε reaches this final level on the default plant.
+/// Our target level: Algorithm 1's best ε reaches this final level on the default plant.
 pub const TARGET_LEVEL: f64 = 0.5;
 /// Trials of `--full` (the paper's).
 pub const FULL_TRIALS: usize = 50;
@@ -596,8 +595,8 @@ fn claims(
 
     // (c) The swing-up is learned: the best ε's final level against our level.
     let text = "The swing-up is learned: Algorithm 1's curves in Figure 1 rise to a high reward \
-                per step. The paper gives no number; the level 0.5 reward per step (issue 5's \
-                target) is ours.";
+                per step. The paper gives no number; the level of 0.5 reward per step is our \
+                target.";
     let best_final = mrf.iter().max_by(|a, b| {
         a.summary
             .final_level
@@ -941,7 +940,7 @@ fn report(o: &Outputs<'_>, parameters: &str, wall_seconds: f64, ctx: &RunContext
         let reached = best.summary.final_level.mean >= TARGET_LEVEL;
         let _ = writeln!(
             md,
-            "\nThe issue's target (the best ε reaching a final level of at least {TARGET_LEVEL} \
+            "\nOur target (the best ε reaching a final level of at least {TARGET_LEVEL} \
              on the non-uniform plant with the default budget) {}: {} ends at {} on the `{}` \
              plant after {} episodes.",
             if reached { "is met" } else { "is not met" },
