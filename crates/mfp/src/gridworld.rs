@@ -30,7 +30,8 @@
 //! (paired by trial, differences beyond [`crate::experiment::SIGNIFICANCE`] standard errors),
 //! into `Outcome::claims` and the report's "Paper claims" table: on the smooth family the MRF
 //! prior (the best ε by AUC) lowers the regret against λ = 0; on the non-smooth family it
-//! makes no clear difference or raises it. A run of one trial has no standard error: every
+//! lowers it less than on the smooth one, or raises it (the smooth family's paired Δ AUC
+//! regret against the non-smooth one's, as independent means: the grids differ). A run of one trial has no standard error: every
 //! claim is inconclusive.
 //!
 //! # Runs (`--out DIR`, `--shard`, `--resume`, `mfp merge`)
@@ -56,7 +57,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use envs::{GridFamily, GridFamilyParams, ValidGridFamilyParams};
-use policy_search::{SearchObserver, TabularMrfSearch, TabularSearchParams};
+use policy_search::{MeanStderr, SearchObserver, TabularMrfSearch, TabularSearchParams};
 use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
 use serde_json::{Map, Value, json};
@@ -389,11 +390,14 @@ pub fn run(opts: &GridworldOptions, args: &RunArgs) -> Result<Outcome, CliError>
 
 /// The claims of our gridworld protocol (module docs) next to this run's numbers: on the
 /// smooth family the prior (best ε by AUC) lowers the regret against λ = 0; on the non-smooth
-/// family it makes no clear difference or hurts. Verdicts by the rule of
+/// family it lowers it less than on the smooth one (the difference of the two families'
+/// paired effects, as independent means). Verdicts by the rule of
 /// [`crate::experiment`], paired by trial (every method meets the same grids).
 fn claims(opts: &GridworldOptions, trials: usize, all: &[FamilyRuns]) -> Vec<Claim> {
     let source = "our protocol (DESIGN.md §5, Gridworlds)";
     let mut out = Vec::new();
+    // The smooth family's paired Δ AUC regret, which the non-smooth claim compares with.
+    let mut smooth_effect: Option<experiment::Comparison> = None;
     for family in [GridFamily::Smooth, GridFamily::Rough] {
         let fname = family_name(family);
         let smooth = family == GridFamily::Smooth;
@@ -401,8 +405,9 @@ fn claims(opts: &GridworldOptions, trials: usize, all: &[FamilyRuns]) -> Vec<Cla
             "On the smooth family the MRF prior (the best ε) lowers the regret against λ = 0."
                 .to_string()
         } else {
-            "On the non-smooth family the MRF prior (the best ε) makes no clear difference to \
-             the regret against λ = 0, or raises it."
+            "The prior's benefit comes from the smoothness of the optimal policy: on the \
+             non-smooth family it lowers the regret against λ = 0 less than on the smooth \
+             family (or raises it)."
                 .to_string()
         };
         let claim = |measured: String, verdict: Verdict| Claim {
@@ -445,18 +450,41 @@ fn claims(opts: &GridworldOptions, trials: usize, all: &[FamilyRuns]) -> Vec<Cla
             Verdict::Inconclusive
         } else if smooth {
             verdict_of(&auc)
-        } else if auc.verdict == 1 {
-            // The prior clearly lowers the regret where the claim says it should not.
-            Verdict::NotReproduced
         } else {
-            if auc.verdict == 0 {
-                measured.push_str(&format!(
-                    " No clear difference, within the run's standard error of {:.4}.",
-                    auc.stderr
-                ));
+            // The claim compares the two families' effects: the smooth family's Δ AUC regret
+            // (mrf − λ = 0, lower is better) must be lower than the non-smooth one's. The
+            // families have different grids, so the two means are independent.
+            match smooth_effect {
+                None => {
+                    measured.push_str(" The smooth family was not run: nothing to compare with.");
+                    Verdict::Inconclusive
+                }
+                Some(s) => {
+                    let d = experiment::compare(
+                        &MeanStderr {
+                            mean: s.diff,
+                            stderr: s.stderr,
+                            n: trials,
+                        },
+                        &MeanStderr {
+                            mean: auc.diff,
+                            stderr: auc.stderr,
+                            n: trials,
+                        },
+                        false,
+                    );
+                    measured.push_str(&format!(
+                        " The smooth family's Δ AUC regret minus this one's: {} (independent \
+                         grids).",
+                        fmt_diff(&d, 4)
+                    ));
+                    verdict_of(&d)
+                }
             }
-            Verdict::Reproduced
         };
+        if smooth && trials >= 2 {
+            smooth_effect = Some(auc);
+        }
         out.push(claim(measured, verdict));
     }
     out
@@ -777,12 +805,19 @@ mod tests {
             family(GridFamily::Rough, &low, &high),
         ];
         assert_eq!(verdicts(&reversed), [NotReproduced, NotReproduced]);
-        // Within noise: no verdict on the smooth family, "no clear difference" on the other.
+        // Within noise on both families: no verdict on either.
         let noise = [
             family(GridFamily::Smooth, &mixed, &[0.20, 0.20, 0.20]),
             family(GridFamily::Rough, &mixed, &[0.20, 0.20, 0.20]),
         ];
-        assert_eq!(verdicts(&noise), [Inconclusive, Reproduced]);
+        assert_eq!(verdicts(&noise), [Inconclusive, Inconclusive]);
+        // The prior helps on both families, as much on either: the smooth family's claim
+        // holds, the comparison of the families is within noise.
+        let both = [
+            family(GridFamily::Smooth, &low, &high),
+            family(GridFamily::Rough, &low, &high),
+        ];
+        assert_eq!(verdicts(&both), [Reproduced, Inconclusive]);
         // A family that was not run: inconclusive.
         let c = claims(&GridworldOptions::default(), 3, &expected[1..]);
         assert_eq!(c[0].verdict, Inconclusive);
