@@ -638,7 +638,7 @@ pub fn run(opts: &GraspOptions, args: &RunArgs) -> Result<Outcome, CliError> {
         .enumerate()
         .map(|(o, n)| (n.clone(), json!(rates.counted[o])))
         .collect();
-    let json = json!({
+    let mut json = json!({
         "experiment": EXPERIMENT,
         "train": st.train_object.name,
         "test": st.names,
@@ -649,6 +649,7 @@ pub fn run(opts: &GraspOptions, args: &RunArgs) -> Result<Outcome, CliError> {
         "methods": method_json,
     });
     let claims = paper_claims(&st.methods, &tests, &rates);
+    json["claims"] = json!(claims);
     let run = Run {
         opts,
         methods: &st.methods,
@@ -680,7 +681,7 @@ pub fn run(opts: &GraspOptions, args: &RunArgs) -> Result<Outcome, CliError> {
         "plan_seconds_mean": st.methods.iter().zip(&plan_stats)
             .map(|(m, s)| (m.name().to_string(), json!(round3(s.0))))
             .collect::<Map<String, Value>>(),
-        "claims": claims.iter().map(|c| json!({"claim": c.claim, "verdict": c.verdict.to_string()}))
+        "claims": claims.iter().map(|c| format!("{}: {}", c.verdict, c.claim))
             .collect::<Vec<_>>(),
         "units": {"computed": ctx.computed(), "loaded": ctx.loaded()},
         "wall_seconds": round3(wall.elapsed().as_secs_f64()),
