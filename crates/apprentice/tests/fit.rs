@@ -432,7 +432,7 @@ pub fn synthetic(
     (b.build().unwrap(), x)
 }
 
-/// The learning budget: ~2,000 points × 8 orientations (+1 label) with ~7,000 edges
+/// The learning budget we target: ~2,000 points × 8 orientations (+1 label) with ~7,000 edges
 /// and ~16,000 × 2 labels with ~40,000 edges, d = 70, pseudo-likelihood. Run in release:
 /// `cargo test --release -p apprentice --test integration -- --ignored fit::timing --nocapture`.
 #[test]

@@ -1344,7 +1344,7 @@ impl Default for ReferenceGains {
     }
 }
 
-/// A hand-designed swing-up controller for scale (issue 5's "reference"): energy pumping to
+/// A hand-designed swing-up controller for scale: energy pumping to
 /// the upright energy with centring of the cart, a linear catch near the top, and Coulomb
 /// friction compensation from the plant's layout (module docs).
 #[derive(Debug, Clone)]

@@ -37,7 +37,7 @@
 //! - **Comparisons** in `report.md`: AL-MRF against each other method by the difference of
 //!   their success indicators paired by view (the same clouds), its mean ± standard error,
 //!   and a verdict when it exceeds [`crate::experiment::SIGNIFICANCE`] standard errors; and
-//!   whether AL-MRF's mean reaches the issue's target of 0.7.
+//!   whether AL-MRF's mean reaches our target of 0.7.
 //! - **The paper's claims** (`Outcome.claims`, the "Paper claims" table of `report.md`), each
 //!   verdict computed from the numbers by that rule, none written in advance: §5.2 and
 //!   Figure 2 — AL-MRF's success rate on unseen objects is higher than MaxEnt IRL's, the
@@ -121,7 +121,7 @@ pub const DEFAULT_TEST: [&str; 5] = [
     "procedural:pitcher:1",
     "procedural:teapot:1",
 ];
-/// The issue's target for AL-MRF's mean success rate on unseen objects.
+/// Our target for AL-MRF's mean success rate on unseen objects.
 pub const TARGET_RATE: f64 = 0.7;
 
 /// Options of `mfp grasp`.
@@ -1064,7 +1064,7 @@ fn paper_claims(methods: &[GraspMethod], tests: &[TestView], rates: &Rates) -> V
         ),
     };
     claims.push(Claim {
-        source: "§5.2, Figure 2 (issue 6's target)".into(),
+        source: "§5.2, Figure 2 (the paper gives no number; the level is our target)".into(),
         claim: format!(
             "AL-MRF's mean success rate on unseen objects reaches a high level ({TARGET_RATE})"
         ),
@@ -1591,11 +1591,11 @@ fn report(run: &Run<'_>, timings: &Value, table2: Option<&TestView>) -> String {
             let _ = match run.rates.mean[a] {
                 Some(m) if m >= TARGET_RATE => writeln!(
                     md,
-                    "AL-MRF's mean success rate is {m:.3}: it reaches the issue's target of {TARGET_RATE}."
+                    "AL-MRF's mean success rate is {m:.3}: it reaches our target of {TARGET_RATE}."
                 ),
                 Some(m) => writeln!(
                     md,
-                    "AL-MRF's mean success rate is {m:.3}: it falls short of the issue's target of {TARGET_RATE}."
+                    "AL-MRF's mean success rate is {m:.3}: it falls short of our target of {TARGET_RATE}."
                 ),
                 None => writeln!(md, "No object had a counted view: no rate."),
             };

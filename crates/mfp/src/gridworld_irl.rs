@@ -1,4 +1,4 @@
-//! `mfp gridworld --irl`: apprenticeship learning on the gridworld families (issue 6; DESIGN.md
+//! `mfp gridworld --irl`: apprenticeship learning on the gridworld families (DESIGN.md
 //! §5, "Gridworlds" — the protocol is ours): AL-MRF (Eq. 3, partial labels, Algorithm 2)
 //! against maximum causal entropy IRL, with the ablation "AL-MRF, λ = 0", by the value of the
 //! learned policy under the true reward, as a function of the number of demonstrations.
@@ -50,7 +50,7 @@
 //! - **Verdicts** (report.md) compare two methods at each `n` by the paired per-trial
 //!   differences of the normalised value, with the rule of [`crate::experiment`]: a difference
 //!   when it exceeds [`experiment::SIGNIFICANCE`] standard errors, "no clear difference"
-//!   otherwise. The issue's target (AL-MRF strictly above MaxEnt IRL on the smooth family with
+//!   otherwise. Our target (AL-MRF strictly above MaxEnt IRL on the smooth family with
 //!   at most 5 demonstrations) is checked from the same numbers.
 //! - **Defaults**: 10 trials (`--full`: 50), both families, 8 × 8, `--demos 1,2,3,5,10`.
 //!   Trials run in parallel (rayon); each trial is computed from its seed alone and the results
@@ -135,8 +135,8 @@ pub const DEFAULT_L2: [f64; 3] = [0.01, 0.1, 1.0];
 pub const DEFAULT_TUNE_TRIALS: usize = 5;
 /// Most demonstrations per run (a bound on the work, not a property of the method).
 pub const MAX_DEMOS: usize = 10_000;
-/// "Few demonstrations" in the claims (module docs): the counts `n ≤ FEW_DEMOS` (the issue's
-/// "5 or fewer").
+/// "Few demonstrations" in the claims (module docs): the counts `n ≤ FEW_DEMOS` ("5 or
+/// fewer").
 pub const FEW_DEMOS: usize = 5;
 /// The folder of the saved models in a run folder.
 pub const MODELS_DIR: &str = "models";
@@ -1537,7 +1537,7 @@ fn report(
                 })
                 .collect();
             md.push_str(&markdown_table(&h, &vrows));
-            // The issue's target, from the same numbers.
+            // Our target, from the same numbers.
             let small: Vec<usize> = (0..demos.len())
                 .filter(|&k| demos[k] <= FEW_DEMOS)
                 .collect();

@@ -1,4 +1,4 @@
-//! The experiment drivers' contract (DESIGN.md §6, issue 5): `mfp cartpole` and
+//! The experiment drivers' contract (DESIGN.md §6): `mfp cartpole` and
 //! `mfp gridworld` print one JSON object of the documented shape as the last line of stdout,
 //! write their figures, metrics, configuration and report with `--out`, are reproducible from
 //! the seed, and refuse bad input with a one-line error before writing anything.
@@ -460,8 +460,14 @@ fn grasp_json_contract_files_and_thread_independence() {
     assert_eq!(metrics["methods"], v["methods"]);
     assert_eq!(metrics["training"]["demonstrations"].as_u64(), Some(6));
     // Timings and the command line live in timings.json, never in metrics.json.
-    assert!(!metrics_text.contains("seconds"), "metrics.json holds a timing");
-    assert!(!metrics_text.contains("--out"), "metrics.json holds the command line");
+    assert!(
+        !metrics_text.contains("seconds"),
+        "metrics.json holds a timing"
+    );
+    assert!(
+        !metrics_text.contains("--out"),
+        "metrics.json holds the command line"
+    );
     let timings: Value = serde_json::from_str(&read(&out.join("timings.json"))).unwrap();
     assert!(timings["wall_seconds"].as_f64().unwrap() > 0.0);
     assert!(timings["command"].as_str().unwrap().contains("grasp"));
@@ -629,13 +635,23 @@ fn gridworld_irl_json_contract_out_and_reproducibility() {
     let params: toml::Table = toml::from_str(&read(&out.join("parameters.toml"))).unwrap();
     assert_eq!(params["run"]["trials"].as_integer(), Some(2));
     for m in IRL_METHODS {
-        assert!(params["family_smooth"][m].is_str(), "parameters.toml lists {m}");
+        assert!(
+            params["family_smooth"][m].is_str(),
+            "parameters.toml lists {m}"
+        );
     }
     // Nothing of the machine or the command line in metrics.json: they are in timings.json.
-    assert!(metrics.get("command").is_none() && !read(&out.join("metrics.json")).contains("seconds"));
+    assert!(
+        metrics.get("command").is_none() && !read(&out.join("metrics.json")).contains("seconds")
+    );
     let timings: Value = serde_json::from_str(&read(&out.join("timings.json"))).unwrap();
     assert!(timings["command"].as_str().unwrap().contains("--irl"));
-    assert!(timings["methods"]["smooth/al-mrf"]["seconds"].as_f64().unwrap() >= 0.0);
+    assert!(
+        timings["methods"]["smooth/al-mrf"]["seconds"]
+            .as_f64()
+            .unwrap()
+            >= 0.0
+    );
     for m in IRL_METHODS {
         assert!(
             out.join(format!("models/smooth/{m}.mfpm")).exists(),

@@ -1,4 +1,4 @@
-//! The forward-RL experiments (`mfp cartpole`, `mfp gridworld`) as runs (issue 7): a run
+//! The forward-RL experiments (`mfp cartpole`, `mfp gridworld`) as runs: a run
 //! sharded with `--shard I/N` and merged with `mfp merge` equals the unsharded run byte for
 //! byte; `--resume` recomputes only the missing trials and gives the same metrics; `--config
 //! FILE` sets the options under the explicit flags and refuses unknown keys and invalid values

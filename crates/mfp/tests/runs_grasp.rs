@@ -1,4 +1,4 @@
-//! `mfp grasp` as a run (issue 7): sharded runs merged byte for byte into the unsharded run,
+//! `mfp grasp` as a run: sharded runs merged byte for byte into the unsharded run,
 //! `--resume` recomputing only a missing test view, and the saved models reused by `mfp plan`
 //! with the grasps and verdicts the run measured. Each test runs the binary on the tiny grasp
 //! config of tests/experiments.rs (one procedural mug to train on, another to test on, 2 views,

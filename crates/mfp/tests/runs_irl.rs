@@ -1,4 +1,4 @@
-//! `mfp gridworld --irl` as a run (issue 7): sharded parts merged equal the unsharded run byte
+//! `mfp gridworld --irl` as a run: sharded parts merged equal the unsharded run byte
 //! for byte, `--resume` recomputes only what is missing, and the saved models plan again the
 //! policies whose values the run reported. Tiny configs (4 × 4 grids, a few trials), so each
 //! test takes seconds.

@@ -1,4 +1,4 @@
-//! The scale-out scripts of `scripts/` (issue 7): `parallel.sh` and `slurm_array.sh` parse,
+//! The scale-out scripts of `scripts/`: `parallel.sh` and `slurm_array.sh` parse,
 //! issue one command per shard `0..N` and a merge of the parts in shard order, refuse a bad
 //! shard count or an array that is not `0-(N-1)`, and — run for real on a tiny gridworld with
 //! the test's `mfp` binary — merge into the same `metrics.json` as the unsharded run.

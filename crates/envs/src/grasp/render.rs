@@ -1,4 +1,4 @@
-//! Pictures of point clouds (issue 4; the paper's Table 2 shows such pictures): a cloud
+//! Pictures of point clouds (the paper's Table 2 shows such pictures): a cloud
 //! coloured by a per-point value — ground-truth handle labels, success or failure, Q-values —
 //! with 3-D polylines drawn over it (hands: each finger's points as a polyline and the palm as
 //! a circle; grip axes), seen through a pinhole [`RenderView`], as a PNG raster or an SVG.

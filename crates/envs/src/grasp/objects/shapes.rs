@@ -1,4 +1,4 @@
-//! More procedural objects with exactly known handles (issue 4, DESIGN.md §5): a mug with a
+//! More procedural objects with exactly known handles (DESIGN.md §5): a mug with a
 //! ring handle, a pitcher, a kettle and a bucket with bail handles over the top, a teapot, and a
 //! handleless bottle; and [`procedural_object`], the factory behind `procedural:<kind>:<seed>`.
 //!
