@@ -277,6 +277,53 @@ fn parse_methods(names: &[String], eps: &[f64]) -> Result<Vec<Method>, CliError>
     Ok(out)
 }
 
+/// The plant of `opts`: its friction variant and force bound.
+fn plant_params(opts: &CartpoleOptions) -> Result<envs::ValidCartPoleParams, CliError> {
+    let mut params = opts.variant.params();
+    if let Some(f) = opts.force_bound {
+        params = params.force_bound(f);
+    }
+    Ok(params.check()?)
+}
+
+/// The task a run of `opts` learns on: the plant and the policy's features.
+pub fn task(opts: &CartpoleOptions) -> Result<CartPoleTask, CliError> {
+    Ok(CartPoleTask::new(
+        plant_params(opts)?.build(),
+        opts.policy.features(),
+    ))
+}
+
+/// Executes a policy saved by `mfp cartpole` ([`experiment::SavedPolicy`], the file
+/// `models/<method>/<i>.mfpm`) again, on the task of the run's config, from the seed of the
+/// episode that executed it: returns that episode's return, which equals `saved.ret` (the
+/// plant and the policy are deterministic given the seed). Errors: a policy of another
+/// experiment, a config that does not read back, parameters of another length.
+pub fn replay(saved: &experiment::SavedPolicy) -> Result<f64, CliError> {
+    let experiment::LearnedPolicy::Params(theta) = &saved.policy else {
+        return Err(CliError::Invalid {
+            name: "policy",
+            reason: "a cart-pole policy is a parameter vector".into(),
+        });
+    };
+    if saved.experiment != EXPERIMENT {
+        return Err(CliError::Invalid {
+            name: "policy",
+            reason: format!("a policy of `{}`, not of `{EXPERIMENT}`", saved.experiment),
+        });
+    }
+    let opts: CartpoleOptions = toml::from_str(&saved.config).map_err(|e| CliError::Invalid {
+        name: "policy",
+        reason: format!("its config does not read back: {e}"),
+    })?;
+    let task = task(&opts)?;
+    let rollout = task.rollout(
+        theta,
+        rl_core::episode_seed(saved.seed, saved.episode as u64),
+    )?;
+    Ok(rollout.ret())
+}
+
 /// A learning method, ready to run.
 enum Runner {
     Search(Box<dyn ContinuousSearch>),
@@ -296,14 +343,9 @@ pub fn run(opts: &CartpoleOptions, args: &RunArgs) -> Result<Outcome, CliError> 
     check_counts(trials, opts.episodes)?;
     check_eps(&opts.eps)?;
     let methods = parse_methods(&opts.methods, &opts.eps)?;
-    let mut params = opts.variant.params();
-    if let Some(f) = opts.force_bound {
-        params = params.force_bound(f);
-    }
-    let plant_params = params.check()?;
+    let plant_params = plant_params(opts)?;
     let plant = plant_params.build();
-    let features = opts.policy.features();
-    let task = CartPoleTask::new(plant.clone(), features);
+    let task = CartPoleTask::new(plant.clone(), opts.policy.features());
     let mut runners: Vec<(String, Runner, String)> = Vec::new();
     for m in &methods {
         let (runner, hyper): (Runner, String) = match *m {
@@ -430,7 +472,11 @@ pub fn run(opts: &CartpoleOptions, args: &RunArgs) -> Result<Outcome, CliError> 
             claims: &claims,
             config: &config,
         };
+        let refs: Vec<&MethodRun> = runs.iter().collect();
+        let saved = experiment::save_policies(out, EXPERIMENT, opts.seed, &config_text, &refs)?;
         write_outputs(out, &outputs, &ctx, clock.elapsed().as_secs_f64())?;
+        summary["policies_saved"] = json!(saved);
+        json["policies_saved"] = json!(saved);
         summary["out"] = json!(out.display().to_string());
         json["out"] = json!(out.display().to_string());
     }
@@ -1039,6 +1085,7 @@ mod tests {
                     .map(|k| EpisodeRecord::new(k, v, 1, 1, false))
                     .collect(),
                 seconds: 0.0,
+                policy: None,
             })
             .collect();
         MethodRun::from_units(name, units, 20, |r| Some(r.reward_per_step)).unwrap()

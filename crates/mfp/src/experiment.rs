@@ -50,8 +50,11 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use policy_search::{
-    EpisodeRecord, FnObserver, LearningCurve, MeanStderr, ReachSummary, SearchError, SearchObserver,
+    EpisodeRecord, ExecutedPolicy, LearningCurve, MeanStderr, ReachSummary, SearchError,
+    SearchObserver,
 };
+use rl_core::persist::{self, Persist};
+
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
@@ -80,6 +83,125 @@ pub struct TrialUnit {
     /// Wall-clock seconds the trial took when it was computed (a timing: never in
     /// `metrics.json`).
     pub seconds: f64,
+    /// The policy the trial executed in its last episode (`None` for a method that reports
+    /// none, such as cart-pole's fixed reference controller).
+    pub policy: Option<LearnedPolicy>,
+}
+
+/// A policy a forward search executed, owned ([`policy_search::ExecutedPolicy`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum LearnedPolicy {
+    /// The parameters Θ of a continuous task's policy: cart-pole's
+    /// `policy_search::ContinuousTask::rollout` runs them again.
+    Params(Vec<f64>),
+    /// A deterministic non-stationary policy of a finite MDP, `actions[t * states + s]`.
+    Actions {
+        /// Steps of the policy.
+        horizon: usize,
+        /// States of the MDP.
+        states: usize,
+        /// The actions, row-major `horizon × states`.
+        actions: Vec<u32>,
+    },
+}
+
+impl From<ExecutedPolicy<'_>> for LearnedPolicy {
+    fn from(p: ExecutedPolicy<'_>) -> Self {
+        match p {
+            ExecutedPolicy::Params(t) => LearnedPolicy::Params(t.to_vec()),
+            ExecutedPolicy::Actions {
+                horizon,
+                states,
+                actions,
+            } => LearnedPolicy::Actions {
+                horizon,
+                states,
+                actions: actions.to_vec(),
+            },
+        }
+    }
+}
+
+/// What one trial of a forward experiment learned: the file
+/// `models/<method>/<i>.mfpm` of `mfp cartpole` and `mfp gridworld` ([`save_policies`]),
+/// an [`rl_core::persist`] file. The policy is the one the trial executed in its last
+/// episode; executing it again from `rl_core::episode_seed(seed, episode)` repeats that
+/// episode's return `ret` (cart-pole), and its exact value is `value` (gridworlds).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SavedPolicy {
+    /// The experiment (`cartpole`, `gridworld`).
+    pub experiment: String,
+    /// The method's name in the run (`mrf-eps-0.1`, `smooth/cem`, ...).
+    pub method: String,
+    /// The trial (its global index).
+    pub trial: usize,
+    /// The trial's seed, `rl_core::episode_seed(run seed, trial)`.
+    pub seed: u64,
+    /// The episode that executed the policy (the trial's last).
+    pub episode: usize,
+    /// That episode's return.
+    pub ret: f64,
+    /// That policy's exact value, where the experiment computes one (gridworlds).
+    pub value: Option<f64>,
+    /// The policy.
+    pub policy: LearnedPolicy,
+    /// The run's config (`config.toml`): the plant or grid family the policy belongs to.
+    pub config: String,
+}
+
+impl Persist for SavedPolicy {
+    const KIND: &'static str = "mfp::experiment::SavedPolicy";
+    const VERSION: u32 = 1;
+}
+
+/// The folder of the saved policies in a run folder.
+pub const POLICIES_DIR: &str = "models";
+
+/// Saves every trial's learned policy of `runs` as `out/models/<method>/<i>.mfpm`
+/// ([`SavedPolicy`]), after removing what an earlier run left in `out/models`. `seed` is the
+/// run's seed, `config` its config text. Returns the number of files written.
+pub fn save_policies(
+    out: &Path,
+    experiment: &str,
+    seed: u64,
+    config: &str,
+    runs: &[&MethodRun],
+) -> Result<usize, CliError> {
+    let dir = out.join(POLICIES_DIR);
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir).map_err(|source| CliError::Io {
+            path: dir.clone(),
+            source,
+        })?;
+    }
+    let mut written = 0;
+    for run in runs {
+        for (i, (policy, records)) in run.policies.iter().zip(&run.records).enumerate() {
+            let (Some(policy), Some(last)) = (policy, records.last()) else {
+                continue;
+            };
+            let saved = SavedPolicy {
+                experiment: experiment.to_string(),
+                method: run.name.clone(),
+                trial: i,
+                seed: rl_core::episode_seed(seed, i as u64),
+                episode: last.episode,
+                ret: last.ret,
+                value: last.value,
+                policy: policy.clone(),
+                config: config.to_string(),
+            };
+            let path = dir
+                .join(&run.name)
+                .join(format!("{i}.{}", crate::gridworld_irl::MODEL_EXT));
+            persist::save(&path, &saved).map_err(|e| CliError::Run {
+                path: path.clone(),
+                reason: e.to_string(),
+            })?;
+            written += 1;
+        }
+    }
+    Ok(written)
 }
 
 /// A method's trials: every executed episode's record, the learning curve of the chosen
@@ -95,6 +217,8 @@ pub struct MethodRun {
     /// Per trial, the seconds it took when it was computed (perhaps by another invocation:
     /// an earlier run resumed, or a shard).
     pub trial_seconds: Vec<f64>,
+    /// Per trial, the policy of its last episode ([`TrialUnit::policy`]).
+    pub policies: Vec<Option<LearnedPolicy>>,
 }
 
 impl MethodRun {
@@ -124,12 +248,20 @@ impl MethodRun {
             })?);
         }
         let curve = LearningCurve::from_trials(&series)?;
-        let (records, trial_seconds) = units.into_iter().map(|u| (u.records, u.seconds)).unzip();
+        let mut records = Vec::with_capacity(units.len());
+        let mut trial_seconds = Vec::with_capacity(units.len());
+        let mut policies = Vec::with_capacity(units.len());
+        for u in units {
+            records.push(u.records);
+            trial_seconds.push(u.seconds);
+            policies.push(u.policy);
+        }
         Ok(MethodRun {
             name: name.to_string(),
             curve,
             records,
             trial_seconds,
+            policies,
         })
     }
 
@@ -153,6 +285,22 @@ pub fn progress_bar(label: &str, total: u64) -> ProgressBar {
     ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr())
         .with_style(style)
         .with_prefix(label.to_string())
+}
+
+/// Ticks the progress bar per episode and keeps the last executed policy.
+struct LastPolicy<'a> {
+    bar: &'a ProgressBar,
+    last: Option<(usize, LearnedPolicy)>,
+}
+
+impl SearchObserver for LastPolicy<'_> {
+    fn episode(&mut self, _record: &EpisodeRecord) {
+        self.bar.inc(1);
+    }
+
+    fn executed(&mut self, episode: usize, policy: ExecutedPolicy<'_>) {
+        self.last = Some((episode, policy.into()));
+    }
 }
 
 /// The trials `trials` (global indices) of the method `name`, in parallel, each the unit
@@ -179,11 +327,18 @@ where
             let unit = ctx.unit(&format!("{name}/{i}"), || {
                 computed.store(true, Ordering::Relaxed);
                 let start = Instant::now();
-                let mut observer = FnObserver(|_: &EpisodeRecord| bar.inc(1));
+                let mut observer = LastPolicy {
+                    bar: &bar,
+                    last: None,
+                };
                 let records = trial(i, rl_core::episode_seed(seed, i as u64), &mut observer)?;
+                let policy = observer
+                    .last
+                    .filter(|(k, _)| Some(*k + 1) == Some(records.len()));
                 Ok(TrialUnit {
                     records,
                     seconds: start.elapsed().as_secs_f64(),
+                    policy: policy.map(|(_, p)| p),
                 })
             });
             if !computed.load(Ordering::Relaxed) {

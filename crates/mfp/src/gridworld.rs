@@ -238,6 +238,64 @@ impl FamilyRuns {
     }
 }
 
+/// The exact value, from the start distribution, of a policy saved by `mfp gridworld`
+/// ([`experiment::SavedPolicy`], the file `models/<family>/<method>/<i>.mfpm`) on its trial's
+/// grid, rebuilt from the run's config, the family in the method's name and the trial's seed:
+/// equals `saved.value`. Errors: a policy of another experiment or shape, a config that does
+/// not read back.
+pub fn evaluate_saved(saved: &experiment::SavedPolicy) -> Result<f64, CliError> {
+    let bad = |reason: String| CliError::Invalid {
+        name: "policy",
+        reason,
+    };
+    let experiment::LearnedPolicy::Actions {
+        horizon,
+        states,
+        actions,
+    } = &saved.policy
+    else {
+        return Err(bad("a gridworld policy is a table of actions".into()));
+    };
+    if saved.experiment != EXPERIMENT {
+        return Err(bad(format!(
+            "a policy of `{}`, not of `{EXPERIMENT}`",
+            saved.experiment
+        )));
+    }
+    let opts: GridworldOptions = toml::from_str(&saved.config)
+        .map_err(|e| bad(format!("its config does not read back: {e}")))?;
+    let family = [GridFamily::Smooth, GridFamily::Rough]
+        .into_iter()
+        .find(|&f| saved.method.starts_with(&format!("{}/", family_name(f))))
+        .ok_or_else(|| bad(format!("`{}` names no gridworld family", saved.method)))?;
+    let params = GridFamilyParams::new(family, opts.size, opts.size).check()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(saved.seed);
+    rng.set_stream(GRID_STREAM);
+    let grid = params
+        .sample(&mut rng)
+        .map_err(policy_search::SearchError::from)?;
+    let mdp = grid.mdp();
+    if (*horizon, *states) != (mdp.horizon(), mdp.num_states()) || actions.len() != horizon * states
+    {
+        return Err(bad(format!(
+            "{} actions for {horizon} steps × {states} states; the grid has {} × {}",
+            actions.len(),
+            mdp.horizon(),
+            mdp.num_states()
+        )));
+    }
+    let rules = actions
+        .chunks(*states)
+        .map(|row| rl_core::DeterministicPolicy::new(mdp.num_actions(), row.to_vec()))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(policy_search::SearchError::from)?;
+    let policy =
+        rl_core::NonStationaryPolicy::new(rules).map_err(policy_search::SearchError::from)?;
+    let values =
+        rl_core::evaluate_policy(mdp, &policy).map_err(policy_search::SearchError::from)?;
+    Ok(values.v(0).iter().zip(mdp.init()).map(|(v, p)| v * p).sum())
+}
+
 /// `mfp gridworld` (module docs): the entry point of the command line and of `mfp reproduce`,
 /// with the run-control flags of [`crate::runs`]. With `--irl`, the inverse experiment
 /// ([`crate::gridworld_irl::run`]).
@@ -362,7 +420,11 @@ pub fn run(opts: &GridworldOptions, args: &RunArgs) -> Result<Outcome, CliError>
             methods: &methods,
             claims: &claims,
         };
+        let refs: Vec<&MethodRun> = flat.iter().collect();
+        let saved = experiment::save_policies(out, EXPERIMENT, opts.seed, &config_text, &refs)?;
         write_outputs(out, &outputs, &ctx, &flat, clock.elapsed().as_secs_f64())?;
+        summary["policies_saved"] = json!(saved);
+        json["policies_saved"] = json!(saved);
         figures = all
             .iter()
             .map(|f| format!("regret_{}.png", family_name(f.family)))
@@ -757,6 +819,7 @@ mod tests {
                     })
                     .collect(),
                 seconds: 0.0,
+                policy: None,
             })
             .collect();
         MethodRun::from_units(name, units, 20, |r| r.regret).unwrap()

@@ -315,7 +315,7 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e) => {
-            let msg = e.to_string().replace('\n', " ");
+            let msg = e.to_string().trim_end().replace('\n', " ");
             eprintln!("mfp: error: {msg}");
             ExitCode::FAILURE
         }

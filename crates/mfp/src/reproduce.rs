@@ -251,9 +251,30 @@ pub fn effective_config(opts: &ReproduceOptions) -> Result<ReproduceConfig, CliE
             reason: "name at least one experiment".into(),
         });
     }
-    // The inverse experiment is the gridworld driver with --irl.
-    config.gridworld.irl = false;
-    config.gridworld_irl.irl = true;
+    // The inverse experiment is the gridworld driver with --irl: a section that says
+    // otherwise would silently run the other experiment.
+    for (section, irl, wanted) in [
+        ("gridworld", config.gridworld.irl, false),
+        ("gridworld-irl", config.gridworld_irl.irl, true),
+    ] {
+        if irl != wanted {
+            let reason = format!(
+                "key `{section}.irl` must be {wanted}: the forward gridworld experiment is the \
+                 section [gridworld], the inverse one [gridworld-irl]; list the one you want in \
+                 `experiments`"
+            );
+            return Err(match &opts.run.config {
+                Some(path) => CliError::Config {
+                    path: path.clone(),
+                    message: reason,
+                },
+                None => CliError::Invalid {
+                    name: "--config",
+                    reason,
+                },
+            });
+        }
+    }
     Ok(config)
 }
 
@@ -310,6 +331,20 @@ pub fn config_defaults(
             },
         ),
     })
+}
+
+/// An experiment's invalid value, named as the key of its section (`cartpole.trials` for the
+/// driver's `--trials`): the preset's values are valid, so such a value came from the file.
+fn name_section_key(e: CliError, experiment: ExperimentName, config: Option<&Path>) -> CliError {
+    match (e, config) {
+        (CliError::Invalid { name, reason }, Some(path)) if name.starts_with("--") => {
+            CliError::Config {
+                path: path.to_path_buf(),
+                message: format!("key `{}.{}`: {reason}", experiment.name(), &name[2..]),
+            }
+        }
+        (e, _) => e,
+    }
 }
 
 /// One experiment's outcome in the report.
@@ -390,7 +425,7 @@ pub fn reproduce(
     for &e in &config.experiments {
         match run_one(e, &config, out, &check) {
             Err(CliError::Checked) => {}
-            Err(err) => return Err(err),
+            Err(err) => return Err(name_section_key(err, e, opts.run.config.as_deref())),
             Ok(_) => {
                 return Err(CliError::Invalid {
                     name: "experiments",

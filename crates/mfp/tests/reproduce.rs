@@ -88,18 +88,19 @@ fn files(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
     out
 }
 
-/// The outputs that must not depend on sharding: every experiment's metrics, figures and
-/// config (not timings, reports, manifests or stored units).
+/// The outputs that must not depend on sharding: every experiment's metrics, figures, config
+/// and saved models and policies (not timings, reports, manifests or stored units).
 fn deterministic(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
     files(dir)
         .into_iter()
         .filter(|(p, _)| {
             let name = p.file_name().unwrap().to_string_lossy().into_owned();
-            p.components().count() == 2
-                && (name == "metrics.json"
-                    || name == "config.toml"
-                    || name.ends_with(".png")
-                    || name.ends_with(".svg"))
+            name.ends_with(".mfpm")
+                || p.components().count() == 2
+                    && (name == "metrics.json"
+                        || name == "config.toml"
+                        || name.ends_with(".png")
+                        || name.ends_with(".svg"))
         })
         .collect()
 }
@@ -256,6 +257,13 @@ fn every_default_config_reads_back_and_bad_keys_are_named() {
         ("[gridworlds]\ntrials = 2\n", "gridworlds"),
         ("[grasp]\nviews = \"many\"\n", "grasp.views"),
         ("experiments = [\"cart-pole\"]\n", "experiments"),
+        ("[cartpole]\ntrials = 0\n", "cartpole.trials"),
+        ("[gridworld-irl]\ndemos = [0]\n", "gridworld-irl.demos"),
+        (
+            "[gridworld-irl]\ntune-trials = 0\n",
+            "gridworld-irl.tune-trials",
+        ),
+        ("[gridworld]\nirl = true\n", "gridworld.irl"),
     ] {
         let path = dir.path().join("bad.toml");
         std::fs::write(&path, bad).unwrap();

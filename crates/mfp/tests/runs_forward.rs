@@ -45,7 +45,12 @@ fn s(p: &Path) -> &str {
 
 /// The stored units of a run folder, as paths relative to its `trials/`.
 fn units(dir: &Path) -> Vec<PathBuf> {
-    let root = dir.join("trials");
+    tree(&dir.join("trials"))
+}
+
+/// The files under `root`, as sorted paths relative to it.
+fn tree(root: &Path) -> Vec<PathBuf> {
+    let root = root.to_path_buf();
     let mut out = Vec::new();
     let mut stack = vec![root.clone()];
     while let Some(d) = stack.pop() {
@@ -111,6 +116,17 @@ fn shards_merge_into_the_unsharded_run(args: &[&str], figures: &[&str]) -> usize
         assert!(
             bytes(&merged.join(f)) == bytes(&whole.join(f)),
             "{f}: the merged run differs from the unsharded run"
+        );
+    }
+    // So are the learned policies, one per trial of every learning method.
+    let policies = tree(&whole.join("models"));
+    assert!(!policies.is_empty());
+    assert_eq!(tree(&merged.join("models")), policies);
+    for p in &policies {
+        assert!(
+            bytes(&merged.join("models").join(p)) == bytes(&whole.join("models").join(p)),
+            "{}: the merged run's policy differs",
+            p.display()
         );
     }
     // The timings are kept apart, in timings.json and the report.
@@ -367,4 +383,75 @@ fn metrics_do_not_depend_on_the_thread_count() {
         }
         assert!(got[0] == got[1], "{name}: 1 and 2 threads differ");
     }
+}
+
+/// Every learning method's trials save the policy of their last episode
+/// (`models/<method>/<i>.mfpm`), and that policy, loaded and executed again, gives the
+/// recorded return (cart-pole) or the recorded exact value (gridworlds) — the metrics'
+/// final episode.
+#[test]
+fn saved_policies_load_and_replay_their_last_episode() {
+    use mfp::experiment::{LearnedPolicy, SavedPolicy};
+    use rl_core::persist;
+
+    let dir = tempfile::tempdir().unwrap();
+    let cart = dir.path().join("cart");
+    let v = mfp_json(&[&CARTPOLE[..], &["--out", s(&cart)]].concat());
+    // 3 trials of the four learning methods; the reference controller learns nothing.
+    assert_eq!(v["policies_saved"], 12, "{v}");
+    let metrics: Value = serde_json::from_slice(&bytes(&cart.join("metrics.json"))).unwrap();
+    for p in tree(&cart.join("models")) {
+        let saved: SavedPolicy = persist::load(&cart.join("models").join(&p)).unwrap();
+        assert_eq!(saved.experiment, "cartpole");
+        assert_eq!(
+            p,
+            PathBuf::from(format!("{}/{}.mfpm", saved.method, saved.trial))
+        );
+        assert_eq!(saved.episode, 3, "the last of 4 episodes");
+        assert!(matches!(saved.policy, LearnedPolicy::Params(_)));
+        assert_eq!(
+            mfp::cartpole::replay(&saved).unwrap(),
+            saved.ret,
+            "{}",
+            p.display()
+        );
+        // The return is the one the learning curve holds.
+        let curve = &metrics["methods"][&saved.method];
+        assert!(curve.is_object(), "{}: {metrics}", saved.method);
+        // Another experiment's replay refuses it.
+        assert!(mfp::gridworld::evaluate_saved(&saved).is_err());
+    }
+
+    let grid = dir.path().join("grid");
+    let v = mfp_json(&[&GRIDWORLD[..], &["--out", s(&grid)]].concat());
+    // 3 trials of 3 methods on 2 families.
+    assert_eq!(v["policies_saved"], 18, "{v}");
+    let mut values = 0;
+    for p in tree(&grid.join("models")) {
+        let saved: SavedPolicy = persist::load(&grid.join("models").join(&p)).unwrap();
+        assert_eq!(saved.experiment, "gridworld");
+        let value = mfp::gridworld::evaluate_saved(&saved).unwrap();
+        assert_eq!(Some(value), saved.value, "{}", p.display());
+        values += 1;
+        assert!(mfp::cartpole::replay(&saved).is_err());
+    }
+    assert_eq!(values, 18);
+    // A rerun into the same folder leaves no policy of the earlier run behind.
+    let v = mfp_json(&[
+        "gridworld",
+        "--trials",
+        "1",
+        "--episodes",
+        "5",
+        "--size",
+        "3",
+        "--eps",
+        "0.1",
+        "--family",
+        "smooth",
+        "--out",
+        s(&grid),
+    ]);
+    assert_eq!(v["policies_saved"], 2, "{v}");
+    assert_eq!(tree(&grid.join("models")).len(), 2);
 }

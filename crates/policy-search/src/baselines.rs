@@ -118,7 +118,7 @@ use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::error::SearchError;
-use crate::observer::{EpisodeRecord, SearchObserver};
+use crate::observer::{EpisodeRecord, ExecutedPolicy, SearchObserver};
 use crate::task::{ContinuousSearch, ContinuousTask};
 
 /// The sampler of a trial: stream 1 of the trial seed, apart from the task's episode seeds.
@@ -176,6 +176,7 @@ fn execute(
         });
     }
     let record = EpisodeRecord::new(k, ret, rollout.horizon, rollout.len(), rollout.terminated);
+    observer.executed(k, ExecutedPolicy::Params(theta));
     observer.episode(&record);
     records.push(record);
     Ok(ret)

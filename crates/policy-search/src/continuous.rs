@@ -216,7 +216,7 @@ use rl_core::{LstdParams, ValidLstdParams, episode_seed, lstd};
 use crate::dual::dual_step;
 use crate::error::SearchError;
 use crate::mh::{MetropolisHastings, MhParams};
-use crate::observer::{EpisodeRecord, SearchObserver};
+use crate::observer::{EpisodeRecord, ExecutedPolicy, SearchObserver};
 use crate::task::{ContinuousSearch, ContinuousTask, Rollout};
 
 /// Unchecked hyper-parameters of [`EpisodicMrfSearch`]; [`MrfSearchParams::check`] validates
@@ -646,6 +646,7 @@ impl ContinuousSearch for EpisodicMrfSearch {
             }
             // Step 6: cool.
             tau = (p.cooling * tau).max(p.tau_min);
+            observer.executed(k, ExecutedPolicy::Params(&theta));
             observer.episode(&record);
             records.push(record);
         }

@@ -62,7 +62,7 @@ mod task;
 
 pub use dual::{dual_step, soft_threshold};
 pub use error::SearchError;
-pub use observer::{EpisodeRecord, FnObserver, SearchObserver};
+pub use observer::{EpisodeRecord, ExecutedPolicy, FnObserver, SearchObserver};
 pub use task::{ContinuousSearch, ContinuousTask, Rollout};
 // mrf_policy re-exports
 mod mrf_policy;

@@ -65,10 +65,35 @@ impl EpisodeRecord {
     }
 }
 
+/// The policy an episode executed, as [`SearchObserver::executed`] sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ExecutedPolicy<'a> {
+    /// The parameters Θ of a continuous task's policy ([`crate::ContinuousTask::rollout`]
+    /// runs them again).
+    Params(&'a [f64]),
+    /// A deterministic non-stationary policy of a finite MDP: `actions[t * states + s]` is the
+    /// action at step `t` in state `s`, for `t < horizon`.
+    Actions {
+        /// Steps of the policy.
+        horizon: usize,
+        /// States of the MDP.
+        states: usize,
+        /// The actions, row-major `horizon × states`.
+        actions: &'a [u32],
+    },
+}
+
 /// Receives every episode of a search as it happens.
 pub trait SearchObserver {
     /// Called once per executed episode, in order.
     fn episode(&mut self, record: &EpisodeRecord);
+
+    /// Called once per executed episode with the policy it executed, just before
+    /// [`SearchObserver::episode`] with its record. By default ignored: an observer that keeps
+    /// the last one has the trial's learned policy.
+    fn executed(&mut self, episode: usize, policy: ExecutedPolicy<'_>) {
+        let _ = (episode, policy);
+    }
 }
 
 /// Observes nothing.

@@ -120,7 +120,7 @@ use rl_core::{
 use crate::dual::dual_step;
 use crate::error::SearchError;
 use crate::mrf_policy::{ActionTransitions, MrfPolicy, MrfPolicyInputs};
-use crate::observer::{EpisodeRecord, SearchObserver};
+use crate::observer::{EpisodeRecord, ExecutedPolicy, SearchObserver};
 
 const _: () = {
     const fn send_sync<T: Send + Sync>() {}
@@ -819,6 +819,14 @@ impl TabularMrfSearch {
             record.lambda_norm = Some(state.lambda.iter().map(|l| l.abs()).sum());
             record.value = Some(value);
             record.regret = Some(best - value);
+            observer.executed(
+                k,
+                ExecutedPolicy::Actions {
+                    horizon,
+                    states: n,
+                    actions: &policy,
+                },
+            );
             observer.episode(&record);
             records.push(record);
 

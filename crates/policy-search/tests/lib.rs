@@ -1,6 +1,7 @@
 //! Integration tests of `policy-search`.
 mod baselines;
 mod continuous;
+mod executed;
 mod mh;
 mod trials;
 
