@@ -1,4 +1,4 @@
-//! Cart-pole swing-up throughput (DESIGN.md §5): control steps per second of the plant.
+//! Cart-pole swing-up throughput (docs/design.md §5): control steps per second of the plant.
 //!
 //! `cartpole/rollout50/<variant>`: a rollout of 50 control steps (one episode, 10 RK4 sub-steps
 //! each by default) under a fixed bang-bang policy, `u = −60 sign(x + 0.3 ẋ + 0.1 sin θ)`, that

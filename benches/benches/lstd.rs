@@ -1,4 +1,4 @@
-//! LSTD on 100k transitions (DESIGN.md §2): the solver against the faer products it needs.
+//! LSTD on 100k transitions (docs/design.md §2): the solver against the faer products it needs.
 //!
 //! `lstd/faer_products_100k_100` is the honest minimum of dense ridge LSTD: the products
 //! `Φᵀ(Φ − γDΦ′)` and `Φᵀr` by plain faer `matmul` on precomputed matrices. The target is

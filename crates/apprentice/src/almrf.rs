@@ -1,7 +1,7 @@
 //! AL-MRF, the apprenticeship-learning Markov field policy of the paper's Eq. 3 (§4), learned by
 //! maximum likelihood of the expert's policy, planned with Algorithm 2 ([`crate::plan`]).
 //!
-//! # The model (Eq. 3 in pairwise form, DESIGN.md §3)
+//! # The model (Eq. 3 in pairwise form, docs/design.md §3)
 //!
 //! At step `t`, with the next-step policy `π′ = π_{t+1}` fixed, the policy of the layer's states
 //! is the pairwise MRF
@@ -49,7 +49,7 @@
 //!
 //! - **Every state labelled** (the grasp): `π′` is the expert's policy, each contributing
 //!   layer is one [`StepMrf`] over all its states, and `J` is convex: one fit.
-//! - **Partial labels** (the gridworld's demonstrated states, DESIGN.md §5 "Gridworlds"): the
+//! - **Partial labels** (the gridworld's demonstrated states, docs/design.md §5 "Gridworlds"): the
 //!   StepMrf of layer `t` is over the labelled states of layer `t` and the edges among them
 //!   (unlabelled states are not marginalised, which keeps each fit concave). `π′` at the
 //!   unlabelled states of later layers is unknown; we take it from Algorithm 2 under the current

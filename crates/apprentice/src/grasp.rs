@@ -1,6 +1,6 @@
 //! The grasp MDP of paper §5.2 as a [`LayeredMdp`], the expert's labels and demonstrations on
 //! it, the classifiers' one-step data, and the principal-axis rule by which the methods that
-//! do not learn orientations close (DESIGN.md §5, "Grasp").
+//! do not learn orientations close (docs/design.md §5, "Grasp").
 //!
 //! # The layers
 //!
@@ -37,7 +37,7 @@
 //!
 //! [`grasp_expert_labels`]: layer 0 the demonstrations' points (start state `i` labelled with the
 //! point of demonstration `i`), layer 1 every point with the orientation the expert would use
-//! there or restart (the full labelling of DESIGN.md §5), layer 2 close where the grasp succeeds
+//! there or restart (the full labelling of docs/design.md §5), layer 2 close where the grasp succeeds
 //! on the true mesh and restart elsewhere. [`demonstration_trajectories`]: the demonstrations as
 //! three-step [`Trajectory`]s (start `i` → point → pair → close), the data of MaxEnt IRL.
 //!
@@ -136,7 +136,7 @@ pub fn grasp_mdp(mdp: &GraspMdp, starts: usize) -> Result<LayeredMdp> {
         }
         succ1.push(Vec::new());
     }
-    // The action similarity at t = 1 is the orientation kernel (DESIGN.md §5: k-NN, k = 2,
+    // The action similarity at t = 1 is the orientation kernel (docs/design.md §5: k-NN, k = 2,
     // angular, the graph of `GraspMdp::orientation_graph`), restart similar to restart only.
     let og = mdp.orientation_graph();
     let l1 = no + 1;

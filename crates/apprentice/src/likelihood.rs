@@ -1,5 +1,5 @@
 //! The log-likelihood of a labelling under a [`StepMrf`] and its gradient (paper §4.5,
-//! DESIGN.md §3).
+//! docs/design.md §3).
 //!
 //! # The likelihood (Eq. 3)
 //!

@@ -1,6 +1,6 @@
 //! Max-margin training of the associative Markov network (Taskar, Chatalbashev & Koller 2004),
 //! the AMN baseline of the paper's Table 1 trained as Taskar's AMN rather than by likelihood
-//! (DESIGN.md §3, Table 1 paragraph).
+//! (docs/design.md §3, Table 1 paragraph).
 //!
 //! # The objective
 //!

@@ -1,6 +1,6 @@
 //! Maximum causal entropy inverse reinforcement learning (Ziebart, Bagnell & Dey 2010; Ziebart
 //! et al. 2008): the `maxent-irl` baseline of the paper's Table 1, in its genuine form (soft
-//! backups and visitation weights, DESIGN.md §3), on a [`LayeredMdp`].
+//! backups and visitation weights, docs/design.md §3), on a [`LayeredMdp`].
 //!
 //! # The model
 //! With the reward `R_θ(s, a) = θ·φ(s, a)`, the soft (maximum causal entropy) backward induction

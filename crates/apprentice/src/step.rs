@@ -1,5 +1,5 @@
 //! One step's policy distribution as a pairwise MRF whose log-potentials are linear in a
-//! parameter vector `w` (Eq. 3 in pairwise form, DESIGN.md §3):
+//! parameter vector `w` (Eq. 3 in pairwise form, docs/design.md §3):
 //!
 //! ```text
 //! score_w(x) = Σ_i [ F_i(x_i)·w[θ_i] + Σ_{(p, c) ∈ U_i} c(x_i)·w_p ] + Σ_{e=(i,j)} Σ_{(p, T) ∈ E_e} T(x_i, x_j)·w_p

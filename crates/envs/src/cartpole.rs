@@ -1,4 +1,4 @@
-//! Cart-pole swing-up with non-uniform Coulomb friction on the track (paper §5.1, DESIGN.md §5).
+//! Cart-pole swing-up with non-uniform Coulomb friction on the track (paper §5.1, docs/design.md §5).
 //!
 //! A 6 kg cart on a 2 m track (`|x| < 1` m) carries a 1 kg point mass at the end of a 0.5 m
 //! massless rod; `θ = 0` is hanging down, `θ` is unwrapped. The force `u` is held for a control
@@ -10,7 +10,7 @@
 //! # Equations of motion
 //!
 //! With `M` the cart mass, `m` the pendulum mass, `l` the rod length, `F_f` the friction on the
-//! cart and `D = M + m sin²θ` (DESIGN.md §5; derived from the Lagrangian
+//! cart and `D = M + m sin²θ` (docs/design.md §5; derived from the Lagrangian
 //! `L = ½(M + m)ẋ² + m l ẋ θ̇ cos θ + ½ m l² θ̇² + m g l cos θ`):
 //!
 //! ```text
@@ -104,7 +104,7 @@
 //!   | 60 N | 0.80 | 0.70 | 0.82 | 0.80 |
 //!   | 50 N | 0.72 | 0.54 | 0.82 | 0.72 |
 //!
-//! - **Policy features** ([`PolicyFeatures`]): the paper's 14 (DESIGN.md §5) with the
+//! - **Policy features** ([`PolicyFeatures`]): the paper's 14 (docs/design.md §5) with the
 //!   exponential `exp(−x² / (2σ²))`, `σ` = [`FEATURE_SIGMA`] = 0.25 m: above 0.72 on the whole
 //!   central friction zone (`|x| < 0.2`), below 0.14 beyond `|x| = 0.5`, so its weight acts
 //!   as the breakaway force of the start; and a richer class for swing-up and catch
@@ -695,7 +695,7 @@ impl CartPoleSwingUp {
     }
 
     /// The time derivative `[ẋ, ẍ, θ̇, θ̈]` at `state` under the applied force `force` (not
-    /// clipped), with the friction of [`CartPoleSwingUp::friction_force`] (DESIGN.md §5).
+    /// clipped), with the friction of [`CartPoleSwingUp::friction_force`] (docs/design.md §5).
     pub fn derivatives(&self, state: &CartPoleState, force: f64) -> [f64; 4] {
         let y = state.to_array();
         self.field(&y, force, self.regime(&y, force))
@@ -804,7 +804,7 @@ impl CartPoleSwingUp {
         }
     }
 
-    /// The vector field `[ẋ, ẍ, θ̇, θ̈]` in one regime (DESIGN.md §5).
+    /// The vector field `[ẋ, ẍ, θ̇, θ̈]` in one regime (docs/design.md §5).
     #[inline(always)]
     fn field(&self, y: &[f64; 4], u: f64, regime: Field) -> [f64; 4] {
         let p = &self.params;
@@ -1133,16 +1133,16 @@ impl Env for CartPoleEnv {
 /// The policy features `q(s)` of the linear policy `u = Σ_i p_i q_i(s)` (paper §5.1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum PolicyFeatures {
-    /// The paper's 14 (DESIGN.md §5), with `θ` wrapped to `(−π, π]`: `sign θ`, `sign θ̇`,
+    /// The paper's 14 (docs/design.md §5), with `θ` wrapped to `(−π, π]`: `sign θ`, `sign θ̇`,
     /// `sign θ · sign θ̇`, `exp(−x² / (2σ²))` (`σ` = [`FEATURE_SIGMA`]), and the 10 indicators
-    /// of the segment containing `x` (the DESIGN track: `[−1 + 0.2k, −1 + 0.2(k + 1))`, beyond
-    /// the ends counted to the end segments). `sign 0 = 0`.
+    /// of the segment containing `x` (the track's segments `[−1 + 0.2k, −1 + 0.2(k + 1))`,
+    /// beyond the ends counted to the end segments). `sign 0 = 0`.
     #[default]
     Paper,
     /// The paper's 14 and 9 more for swing-up and catch (23): with the gate
     /// `g = 1` iff `cos θ < −cos 30°` (within 30° of upright), `φ = θ − π` wrapped to
     /// `(−π, π]` the angle error from upright and `e = l θ̇² / (2g) − cos θ` the pendulum's
-    /// energy in the cart's frame in units of `m g l` (with the DESIGN plant's `l = 0.5`,
+    /// energy in the cart's frame in units of `m g l` (with the design plant's `l = 0.5`,
     /// `g = 9.81`; 1 upright at rest): `(1 − g) sign(θ̇ cos θ)` and `(1 − g) e sign(θ̇ cos θ)`
     /// (energy pumping away from the top, `dE/dt = −m l ẍ θ̇ cos θ`: together they express
     /// `k (E* − E) sign(θ̇ cos θ)` for any gain and target), the linear catch terms `g φ`,
@@ -1180,7 +1180,7 @@ const RICH_NAMES: [&str; 23] = [
     "edge_brake",
 ];
 
-/// The rod length and gravity of the DESIGN plant, for the energy feature of
+/// The rod length and gravity of the design plant, for the energy feature of
 /// [`PolicyFeatures::Rich`].
 const FEATURE_LENGTH: f64 = 0.5;
 const FEATURE_GRAVITY: f64 = 9.81;
@@ -1252,7 +1252,7 @@ impl PolicyFeatures {
     }
 }
 
-/// The MRF kernel of the swing-up (DESIGN.md §5): `K((s_i, u_i), (s_j, u_j)) = 1` iff
+/// The MRF kernel of the swing-up (docs/design.md §5): `K((s_i, u_i), (s_j, u_j)) = 1` iff
 /// `|x_i − x_j| ≤ dx`, `θ_i θ_j ≥ 0`, `θ̇_i θ̇_j ≥ 0` and `|u_i − u_j| ≤ du`, else 0, with `θ`
 /// wrapped to `(−π, π]` from the observation.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,6 +1,6 @@
 //! Gridworlds: tabular MDPs on a grid of cells, with walls, slip, absorbing goal and hazard
 //! cells, reward maps, a horizon, and the 4-neighbour state graph over which Markov field
-//! policies put their prior (DESIGN.md §5, "Gridworlds").
+//! policies put their prior (docs/design.md §5, "Gridworlds").
 //!
 //! The conventions (coordinates, the slip model, the rewards) are documented on [`Gridworld`].
 //!

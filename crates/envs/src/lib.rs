@@ -1,5 +1,5 @@
 //! Environments for Markov field policies (Boularias, Kroemer & Peters, "Algorithms for
-//! Learning Markov Field Policies", §5; DESIGN.md §2).
+//! Learning Markov Field Policies", §5; docs/design.md §2).
 //!
 //! The tabular testbeds, on which exact answers are known:
 //!

@@ -1,4 +1,4 @@
-//! Tests: cart-pole swing-up (DESIGN.md §5).
+//! Tests: cart-pole swing-up (docs/design.md §5).
 
 use envs::{
     CartPoleKernel, CartPoleParams, CartPoleState, CartPoleSwingUp, EnvError, FrictionLayout,
@@ -559,7 +559,7 @@ proptest! {
         let p = CartPoleSwingUp::new();
         let (oa, ob) = (p.observe(&a), p.observe(&b));
         prop_assert_eq!(k.value(&oa, ua, &oa, ua), 1.0);
-        // DESIGN.md §5 as written, with θ wrapped by atan2.
+        // docs/design.md §5 as written, with θ wrapped by atan2.
         let spec = (oa[0] - ob[0]).abs() <= 0.2
             && wrapped_angle(&oa) * wrapped_angle(&ob) >= 0.0
             && oa[4] * ob[4] >= 0.0

@@ -24,7 +24,7 @@ fn assert_close(a: &Point3<f64>, b: &Point3<f64>, tol: f64) {
     assert!((a - b).norm() <= tol, "{a} vs {b}");
 }
 
-/// Proximal joint and outward direction of each finger, re-derived from DESIGN.md §5 and the
+/// Proximal joint and outward direction of each finger, re-derived from docs/design.md §5 and the
 /// conventions documented in the hand module.
 fn base(finger: usize, spread: f64) -> (Point3<f64>, Vector3<f64>) {
     let (s, c) = spread.sin_cos();

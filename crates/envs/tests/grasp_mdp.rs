@@ -137,7 +137,7 @@ fn on_a_plane_the_hand_stops_at_the_clearance() {
         .flat_map(|i| (-130..=130).map(move |j| Point3::new(i as f64 * g, j as f64 * g, 0.0)))
         .collect();
     let cc = ClosingCloud::new(&cloud).unwrap();
-    // The open fingertips stand 70 mm + 50 mm·cos 42° ahead of the palm (DESIGN.md §5).
+    // The open fingertips stand 70 mm + 50 mm·cos 42° ahead of the palm (docs/design.md §5).
     let tip = 70.0 * MM + 50.0 * MM * 42f64.to_radians().cos();
     let c = DEFAULT_CLEARANCE;
     for k in 0..8 {

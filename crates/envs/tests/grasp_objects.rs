@@ -1,5 +1,5 @@
 //! Loading grasp objects: the real mugs of `data/objects/`, and typed errors for malformed
-//! sidecars and meshes (DESIGN.md §4).
+//! sidecars and meshes (docs/design.md §4).
 
 use std::path::{Path, PathBuf};
 

@@ -1,6 +1,6 @@
 //! The regularised kernel Bellman error prefers smooth policies (paper §2: "policies that change
 //! smoothly have a lower Bellman error as their values can be better approximated with kernel
-//! K"; DESIGN.md §3, the pitfall).
+//! K"; docs/design.md §3, the pitfall).
 //!
 //! On gridworlds whose border cells are all goals, the optimal first-step policy heads for the
 //! nearest border: four large uniform regions (N, E, S, W), balanced, so that shuffling the

@@ -1,6 +1,6 @@
 //! `mfp cartpole`: the paper's Figure 1 (§5.1) — the average reward per time step of the
 //! executed policy against the number of episodes, on the cart-pole swing-up with friction
-//! (DESIGN.md §5), for Algorithm 1 at several ε, the λ = 0 comparison, PoWER, the
+//! (docs/design.md §5), for Algorithm 1 at several ε, the λ = 0 comparison, PoWER, the
 //! cross-entropy method, and a hand-designed reference controller.
 //!
 //! # What is run
@@ -88,7 +88,7 @@ pub const DEFAULT_TRIALS: usize = 10;
 /// The learning methods' names other than `mrf-eps-<ε>`, and `reference`.
 pub const METHOD_NAMES: [&str; 5] = ["mrf", "values-only", "power", "cem", "reference"];
 
-/// The plant variant (DESIGN.md §5).
+/// The plant variant (docs/design.md §5).
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
 )]

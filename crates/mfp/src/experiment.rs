@@ -1,4 +1,4 @@
-//! What the experiment drivers (`mfp cartpole`, `mfp gridworld`; DESIGN.md §6) share: running
+//! What the experiment drivers (`mfp cartpole`, `mfp gridworld`; docs/design.md §6) share: running
 //! a method's trials in parallel with a progress bar, each trial stored as one unit of the run
 //! ([`crate::runs::RunContext::unit`]), the per-method summaries of `metrics.json`, the
 //! learning-curve JSON of `--json`, the comparisons behind the reports' verdicts and the

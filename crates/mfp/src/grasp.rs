@@ -1,4 +1,4 @@
-//! `mfp grasp-scene`: pictures of one object's clouds under the grasp protocol (DESIGN.md §5):
+//! `mfp grasp-scene`: pictures of one object's clouds under the grasp protocol (docs/design.md §5):
 //! every view's cloud coloured by the ground-truth handle labels, and by the expert's choices
 //! with its demonstrated grasps drawn as closed hands.
 
@@ -25,7 +25,7 @@ pub struct SceneOptions {
     /// Seed of the camera noise and of the expert's choice of demonstrations.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Views around the object (at 30° elevation and 0.8 m, DESIGN.md §5).
+    /// Views around the object (at 30° elevation and 0.8 m, docs/design.md §5).
     #[arg(long, default_value_t = 8)]
     pub views: usize,
     /// Hand orientations about the approach axis, over 180°.

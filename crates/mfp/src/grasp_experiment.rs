@@ -1,4 +1,4 @@
-//! `mfp grasp`: the apprenticeship-learning experiment of paper §5.2 (DESIGN.md §5 "Grasp",
+//! `mfp grasp`: the apprenticeship-learning experiment of paper §5.2 (docs/design.md §5 "Grasp",
 //! the §6 contract): learn to grasp handles from six demonstrations on one object, grasp
 //! objects never seen — the paper's Figure 2 (success rate per object and method) and Table 2
 //! (the Q-values at `t = 0` on the cloud, with the chosen grasp).
@@ -13,7 +13,7 @@
 //!   number) demonstrations in all are split over them as evenly as possible, the first views
 //!   taking the remainder, each view's drawn by [`envs::grasp::ExpertLabels::demonstrations`]
 //!   from the same generator after the captures. Every state of the training views is
-//!   labelled by the expert (DESIGN.md §5's full labelling; [`apprentice::grasp`] has the
+//!   labelled by the expert (docs/design.md §5's full labelling; [`apprentice::grasp`] has the
 //!   layers and labels).
 //! - **Methods** (`--methods`, default all): `al-mrf` (AL-MRF, Algorithm 2's plan),
 //!   `maxent-irl` (maximum causal entropy IRL on the demonstrations, the optimal policy of the

@@ -1,4 +1,4 @@
-//! `mfp gridworld`: Algorithm 1 on tabular gridworlds (DESIGN.md §5, "Gridworlds"; the
+//! `mfp gridworld`: Algorithm 1 on tabular gridworlds (docs/design.md §5, "Gridworlds"; the
 //! protocol is ours, since the text of the paper we have does not describe its gridworld
 //! experiments): the MRF prior with the grid's 4-neighbour graph as K (the Potts
 //! state–action kernel of [`envs::Gridworld::kernel`]) at several ε, against λ = 0 (sampling
@@ -456,7 +456,7 @@ pub fn run(opts: &GridworldOptions, args: &RunArgs) -> Result<Outcome, CliError>
 /// paired effects, as independent means). Verdicts by the rule of
 /// [`crate::experiment`], paired by trial (every method meets the same grids).
 fn claims(opts: &GridworldOptions, trials: usize, all: &[FamilyRuns]) -> Vec<Claim> {
-    let source = "our protocol (DESIGN.md §5, Gridworlds)";
+    let source = "our protocol (docs/design.md §5, Gridworlds)";
     let mut out = Vec::new();
     // The smooth family's paired Δ AUC regret, which the non-smooth claim compares with.
     let mut smooth_effect: Option<experiment::Comparison> = None;
@@ -725,7 +725,7 @@ fn report(o: &Outputs<'_>) -> String {
          Figures: {}; numbers: `metrics.json`; config (readable back with `--config`): \
          `config.toml`; every parameter: `parameters.toml`; timings: `timings.json`. Both \
          methods run with the search's documented defaults (listed below), the same but for ε \
-         and the λ = 0 switch; none was tuned for this run. The protocol is ours (DESIGN.md \
+         and the λ = 0 switch; none was tuned for this run. The protocol is ours (docs/design.md \
          §5, \"Gridworlds\"): the text of the paper we have does not describe its gridworld \
          experiments.\n",
         experiment::command_line(),

@@ -1,4 +1,4 @@
-//! `mfp gridworld --irl`: apprenticeship learning on the gridworld families (DESIGN.md
+//! `mfp gridworld --irl`: apprenticeship learning on the gridworld families (docs/design.md
 //! §5, "Gridworlds" — the protocol is ours): AL-MRF (Eq. 3, partial labels, Algorithm 2)
 //! against maximum causal entropy IRL, with the ablation "AL-MRF, λ = 0", by the value of the
 //! learned policy under the true reward, as a function of the number of demonstrations.

@@ -1,4 +1,4 @@
-//! The `mfp` program as a library: the subcommands of DESIGN.md §6 as functions that return
+//! The `mfp` program as a library: the subcommands of docs/design.md §6 as functions that return
 //! their JSON result, the experiment drivers of the paper, the run infrastructure they share,
 //! and the seeded instances the benches and peer comparisons share.
 //!

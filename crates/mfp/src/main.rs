@@ -1,4 +1,4 @@
-//! The `mfp` command line (DESIGN.md §6).
+//! The `mfp` command line (docs/design.md §6).
 //!
 //! With `--json`, every subcommand prints one JSON object on one line, the last line of
 //! stdout; progress and logs go to stderr. Bad input exits non-zero with a one-line error.

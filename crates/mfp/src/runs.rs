@@ -169,7 +169,7 @@ impl fmt::Display for Verdict {
 pub struct Outcome {
     /// The experiment's name (`cartpole`, `gridworld`, `gridworld-irl`, `grasp`).
     pub experiment: &'static str,
-    /// The `--json` object (DESIGN.md §6).
+    /// The `--json` object (docs/design.md §6).
     pub json: Value,
     /// A compact summary for the terminal.
     pub summary: Value,

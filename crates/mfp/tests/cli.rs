@@ -1,4 +1,4 @@
-//! The command-line contract of DESIGN.md §6: one JSON object as the last line of stdout,
+//! The command-line contract of docs/design.md §6: one JSON object as the last line of stdout,
 //! a non-zero exit and a one-line error on bad input.
 
 use std::path::Path;

@@ -1,4 +1,4 @@
-//! The experiment drivers' contract (DESIGN.md §6): `mfp cartpole` and
+//! The experiment drivers' contract (docs/design.md §6): `mfp cartpole` and
 //! `mfp gridworld` print one JSON object of the documented shape as the last line of stdout,
 //! write their figures, metrics, configuration and report with `--out`, are reproducible from
 //! the seed, and refuse bad input with a one-line error before writing anything.

@@ -1,5 +1,5 @@
 //! State–action kernels `K((s_i, a_i), (s_j, a_j)) = w(s_i, s_j) · sim(a_i, a_j)` and the sparse
-//! Gram matrix `K_π` of a policy (paper Eq. 2, DESIGN.md §3).
+//! Gram matrix `K_π` of a policy (paper Eq. 2, docs/design.md §3).
 
 use rayon::prelude::*;
 
@@ -38,7 +38,7 @@ impl ActionSimilarity for Potts {
 /// `sim(a, b) = 1` iff `|a − b| ≤ δ`, else 0 (scalar actions; the cart-pole kernel uses δ = 5 N).
 ///
 /// Not a metric similarity: `1 − sim` breaks the triangle inequality (δ = 5: 0, 4, 8), see
-/// DESIGN.md §3.
+/// docs/design.md §3.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Threshold {
     delta: f64,
@@ -122,7 +122,7 @@ impl ActionSimilarity for Gaussian {
 }
 
 /// The quadratic (degree-2 polynomial) kernel on feature vectors of a fixed dimension, the kernel
-/// of the grasp reward R1 (DESIGN.md §5), whose primal features are the monomials of degree ≤ 2.
+/// of the grasp reward R1 (docs/design.md §5), whose primal features are the monomials of degree ≤ 2.
 ///
 /// [`Quadratic::raw`] is `k(a, b) = (1 + a·b)²`, whose diagonal is `(1 + ‖a‖²)²`, not 1.
 /// [`Quadratic::normalized`] is `k(a, b) / sqrt(k(a, a) k(b, b))`, the cosine of the two feature
@@ -246,7 +246,7 @@ impl ActionSimilarity for HammingSimilarity {
 /// `sim(a, b) = 1` iff `a = b`, `b ∈ kNN(a)` or `a ∈ kNN(b)` (the kNN lists symmetrised, as in a
 /// symmetric k-NN graph, so that `sim` is symmetric), else 0.
 ///
-/// The grasp MDP uses k = 2 over hand orientations under an angular metric (DESIGN.md §5).
+/// The grasp MDP uses k = 2 over hand orientations under an angular metric (docs/design.md §5).
 #[derive(Debug, Clone, PartialEq)]
 pub struct KnnActions {
     neighbors: Graph,

@@ -3,7 +3,7 @@
 //! A Markov field policy (Boularias, Kroemer & Peters, "Algorithms for Learning Markov Field
 //! Policies") is a pairwise Markov random field over a graph of similar states: the probability of
 //! an action in a state depends on the actions chosen in neighbouring states. This crate builds
-//! those graphs and the state–action kernels that weigh them (paper §3, Eq. 2; §4.4; DESIGN.md §2
+//! those graphs and the state–action kernels that weigh them (paper §3, Eq. 2; §4.4; docs/design.md §2
 //! and §3):
 //!
 //! - [`Graph`]: undirected, weighted, CSR with `u32` node ids, built from a validated edge list;

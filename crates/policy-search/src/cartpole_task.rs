@@ -1,4 +1,4 @@
-//! The cart-pole swing-up of the paper's §5.1 as a [`ContinuousTask`] (DESIGN.md §5): the
+//! The cart-pole swing-up of the paper's §5.1 as a [`ContinuousTask`] (docs/design.md §5): the
 //! task on which Algorithm 1 and its baselines are compared in Figure 1.
 //!
 //! # Choices
@@ -9,7 +9,7 @@
 //!   exploration scale is [`PARAM_SCALE`] newtons per parameter, a quarter of the default
 //!   60 N bound: one standard deviation of a single feature's weight moves the force by 15 N,
 //!   half the 30 N friction.
-//! - **Kernel** of Eq. 2: the plant's [`CartPoleKernel`] (DESIGN.md §5; `|Δx| ≤ 0.2 m`, equal
+//! - **Kernel** of Eq. 2: the plant's [`CartPoleKernel`] (docs/design.md §5; `|Δx| ≤ 0.2 m`, equal
 //!   signs of θ and θ̇, `|Δu| ≤ 5 N`), so the action width of `T̂`'s kept transitions is its
 //!   `du` = 5 N.
 //! - **State scale** for the dictionary's distances: 0.2 m for `x` (the kernel's width), 0.5 m/s

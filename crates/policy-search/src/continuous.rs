@@ -1,5 +1,5 @@
 //! Algorithm 1 for continuous policies (paper §3.4, Figure 1): episodic policy search with the
-//! MRF prior of Eq. 2, in the dictionary reading of DESIGN.md §3 ("Continuous policies").
+//! MRF prior of Eq. 2, in the dictionary reading of docs/design.md §3 ("Continuous policies").
 //!
 //! # The distribution over Θ
 //!
@@ -17,7 +17,7 @@
 //!
 //! where `(K_Θ)_ij = K((c_i, a_i), (c_j, a_j))` (the task's kernel), `T̂_Θ` row i averages the
 //! logged transitions assigned to `c_i` (nearest centre in the task's `state_scale`) whose
-//! logged action lies within the task's `action_width` of `a_i` ("kept" transitions; DESIGN.md
+//! logged action lies within the task's `action_width` of `a_i` ("kept" transitions; docs/design.md
 //! §3), and `(K′_Θ w)(s′) = V_Θ(s′)` is the value of a successor (0 for a terminal one: no
 //! bootstrap). A centre without kept transitions has no estimable constraint at `a_i`: its
 //! λ-term is 0. The sums are **means** over the `m` centres, not the paper's sums: then the
@@ -59,7 +59,7 @@
 //! # The Bellman-error test (step 2)
 //!
 //! For a candidate Θ, with `A` the centres with kept transitions, `B = (K_Θ − γ T̂_Θ K′_Θ)[A, :]`
-//! and `R̂ = R̂[A]`, the regularised L2 Bellman fit with the RKHS penalty (DESIGN.md §3, "a
+//! and `R̂ = R̂[A]`, the regularised L2 Bellman fit with the RKHS penalty (docs/design.md §3, "a
 //! pitfall in the Bellman error") is the closed form
 //!
 //! ```text

@@ -10,7 +10,7 @@
 //!
 //! with per-state box constraints: their dual carries the paper's `ε‖λ‖₁` (Dudík, Phillips &
 //! Schapire 2004), whereas the single constraint `‖E_P f − R‖₁ ≤ ε` as the paper writes it
-//! would carry `ε‖λ‖_∞` (DESIGN.md §3). We take the box reading, the one whose dual the paper
+//! would carry `ε‖λ‖_∞` (docs/design.md §3). We take the box reading, the one whose dual the paper
 //! states. With multipliers `α⁺, α⁻ ≥ 0` for the two sides and `λ = α⁻ − α⁺`, maximising the
 //! Lagrangian over `P` gives the Gibbs distribution of Eq. 2,
 //!

@@ -1,5 +1,5 @@
 //! Markov field policies learned by forward reinforcement learning (Boularias, Kroemer &
-//! Peters, "Algorithms for Learning Markov Field Policies", §3; DESIGN.md §2–§3).
+//! Peters, "Algorithms for Learning Markov Field Policies", §3; docs/design.md §2–§3).
 //!
 //! A Markov field policy is a distribution over policies that prefers those agreeing with a
 //! state-similarity graph: Eq. 2 scores a joint action by its estimated values and by how well

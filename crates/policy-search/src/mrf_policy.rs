@@ -1,5 +1,5 @@
 //! The Markov field policy of Eq. 2 at one step of a finite problem, in pairwise form
-//! (paper §3.1–§3.2; DESIGN.md §3, "Eq. 2 (forward RL)").
+//! (paper §3.1–§3.2; docs/design.md §3, "Eq. 2 (forward RL)").
 //!
 //! At step t the sites are the `n` states `s_i` of the kernel's graph and the labels are the `L`
 //! actions. With `π′ = π_{t+1}` fixed, its value on the successor states `V′ = K_{π′} w′`, the
@@ -29,7 +29,7 @@
 //! - **MAP.** [`MrfPolicy::map`] runs α-expansion with [`NonSubmodular::Truncate`]: the
 //!   pairwise coefficients `λ_i w_j + λ_j w_i` take either sign, and an expansion move is
 //!   submodular only where the coefficient is ≥ 0 (for Potts; for non-metric similarities
-//!   not even then, DESIGN.md §3). Truncation (Rother et al. 2005) makes every move
+//!   not even then, docs/design.md §3). Truncation (Rother et al. 2005) makes every move
 //!   representable and a move is accepted only if the true energy does not rise, so the result
 //!   is never worse than its start, but on non-submodular models it need not be optimal.
 //! - **Sampling.** [`MrfPolicy::sample`] starts each chain from an independent draw of every

@@ -1,5 +1,5 @@
 //! The dual of relative entropy policy search (REPS; Peters, Mülling & Altün 2010), the closest
-//! published relative of the λ update of Algorithm 1, step 5 (DESIGN.md §3, "The dual of §3.3").
+//! published relative of the λ update of Algorithm 1, step 5 (docs/design.md §3, "The dual of §3.3").
 //!
 //! REPS reweights samples by the distribution closest to the sampling one that improves the
 //! objective under a KL bound `KL(p ‖ q) ≤ ε`. Its dual is one convex problem:

@@ -25,7 +25,7 @@
 //! # Choices
 //!
 //! - **Kernel scale.** The RKHS penalty `ρ wᵀ K_π w` is a norm only for a positive
-//!   semi-definite `K_π` (DESIGN.md §3). A gridworld's graph has unit weights, and `I + A∘S`
+//!   semi-definite `K_π` (docs/design.md §3). A gridworld's graph has unit weights, and `I + A∘S`
 //!   is indefinite (a 4-cycle of equal actions has the eigenvalue −1). The search therefore
 //!   divides the graph weights by the largest absolute weighted degree when it exceeds 1
 //!   ([`unit_degree_kernel`]): every `K_π` is then diagonally dominant with unit diagonal, so
@@ -59,7 +59,7 @@
 //! - **The discard score is relative.** The test compares with ε the *relative* error
 //!   `Σ|residual| / Σ|target|` over all observed rows of all steps (the fraction of the Bellman
 //!   targets `r̂ + γ T̂_π V_{t+1}` the smooth value cannot explain; a candidate without an
-//!   observed row scores 0), not the mean absolute residual per transition of DESIGN.md §3.
+//!   observed row scores 0), not the mean absolute residual per transition of docs/design.md §3.
 //!   The residual of the penalised fit scales with the size of the values, so the absolute
 //!   score favours policies whose values are small, i.e. bad ones: on 6×6 and 8×8 smooth
 //!   grids and 6×6 rough ones (10 seeds each, exact model, ρ = 0.1) the optimal policy scores

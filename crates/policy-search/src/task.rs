@@ -162,7 +162,7 @@ pub trait ContinuousTask: Sync {
     /// The MRF kernel `K((s, a), (s′, a′))` of Eq. 2 (symmetric, `K((s, a), (s, a)) = 1`).
     fn kernel(&self, s: &[f64], a: f64, s2: &[f64], a2: f64) -> f64;
     /// The action part of the kernel: `K` can only be non-zero when `|a − a′| ≤` this width
-    /// (used to keep the logged transitions of `T̂`, DESIGN.md §3).
+    /// (used to keep the logged transitions of `T̂`, docs/design.md §3).
     fn action_width(&self) -> f64;
     /// Per-coordinate scales of an observation, for distances between states (building the
     /// dictionary of representative states).

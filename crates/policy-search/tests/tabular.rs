@@ -62,7 +62,7 @@ fn names_follow_the_experiment_contract() {
     assert_eq!(base.name(), "values-only");
 }
 
-/// DESIGN.md §3: the regularised Bellman error must rank a smooth policy below the same
+/// docs/design.md §3: the regularised Bellman error must rank a smooth policy below the same
 /// policy with its actions shuffled among states (on the exact model, every row observed).
 /// The search's score is the relative error (residual over target): the absolute one ranks
 /// the shuffled policy lower on most of these grids, because its values, and with them its

@@ -23,7 +23,7 @@
 //! | stationary ([`stationary_bellman_error`]) | `K_π − γ T̂_π K_π` | `R` |
 //! | dictionary ([`dictionary_bellman_error`]) | `K_{n×m} − γ T̂ K′_{n′×m}` | `R` |
 //!
-//! # Why a regulariser (DESIGN.md §3, "a pitfall in the Bellman error")
+//! # Why a regulariser (docs/design.md §3, "a pitfall in the Bellman error")
 //!
 //! With `w` free and `K_{π_t}` square and invertible, the one-step error is 0 for every policy:
 //! a policy whose neighbouring states rarely share actions has `K_π ≈ I`, which fits anything.
@@ -81,7 +81,7 @@ pub enum BellmanNorm {
     L2,
 }
 
-/// The penalty `pen(w)` added to the residual norm with weight ρ (DESIGN.md §3).
+/// The penalty `pen(w)` added to the residual norm with weight ρ (docs/design.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Regularizer {
     /// No penalty: the weights are free (see the pitfall in the module docs).
@@ -834,7 +834,7 @@ pub struct BellmanFit {
     pub residual_norm: f64,
     /// The minimised objective: `‖r‖₁ + ρ pen(w)` (L1) or `‖r‖₂² + ρ pen(w)` (L2).
     pub objective: f64,
-    /// The mean absolute residual `‖r‖₁ / n`, in reward units per transition (DESIGN.md §3.4):
+    /// The mean absolute residual `‖r‖₁ / n`, in reward units per transition (docs/design.md §3.4):
     /// the quantity compared with the threshold ε whatever the data size.
     pub per_transition: f64,
 }
@@ -1511,7 +1511,7 @@ pub fn sequential_bellman_error(
 }
 
 /// The stationary (discounted) Bellman error of one policy over a fixed set of states (paper
-/// §3.4, DESIGN.md §3 "continuous policies"): `min_w ‖K_π w − γ T̂_π K_π w − R‖ + ρ pen(w)`,
+/// §3.4, docs/design.md §3 "continuous policies"): `min_w ‖K_π w − γ T̂_π K_π w − R‖ + ρ pen(w)`,
 /// i.e. [`minimize_residual`] with `A = K_π − γ T̂_π K_π` and the RKHS Gram `K_π`. `T̂` maps the
 /// states onto themselves (`n × n`).
 ///
@@ -1556,7 +1556,7 @@ pub fn stationary_bellman_error(
     minimize_residual(&a, rewards, Some(&km), params)
 }
 
-/// The stationary Bellman error in dictionary form (DESIGN.md §3, "continuous policies"): the
+/// The stationary Bellman error in dictionary form (docs/design.md §3, "continuous policies"): the
 /// value is `V(s) = Σ_j K((s, π(s)), c_j) w_j` over `m ≤ n` centres `c_j`, and
 ///
 /// ```text

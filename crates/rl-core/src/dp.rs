@@ -10,7 +10,7 @@
 //! - [`evaluate_discounted`], [`value_iteration`]: the infinite-horizon discounted problem
 //!   (`γ < 1`, `H` ignored), by an exact linear solve and by successive approximation.
 //! - [`soft_backward_induction`]: maximum causal entropy backward induction (Ziebart 2010, the
-//!   forward pass of MaxEnt IRL, paper §4.1 and DESIGN.md §3).
+//!   forward pass of MaxEnt IRL, paper §4.1 and docs/design.md §3).
 //! - [`state_occupancy`], [`state_action_occupancy`], [`feature_expectations`]: the forward
 //!   quantities, `d_t` and the feature expectations `φ^{π_{t:H}}` of paper §4.1.
 //!
@@ -771,7 +771,7 @@ fn check_temperature(temperature: f64) -> Result<(), RlError> {
 }
 
 /// Maximum causal entropy backward induction (Ziebart 2010, eqs. 9.1–9.3; the forward model of
-/// MaxEnt IRL, paper §4.1 and DESIGN.md §3) at temperature τ, with the MDP's γ and `H`, in the
+/// MaxEnt IRL, paper §4.1 and docs/design.md §3) at temperature τ, with the MDP's γ and `H`, in the
 /// convention of `imitation` 1.0.1's `mce_partition_fh` (which has τ = 1):
 ///
 /// ```text

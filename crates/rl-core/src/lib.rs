@@ -1,7 +1,7 @@
 //! The reinforcement-learning core of Markov field policies.
 //!
 //! Both algorithms of Boularias, Kroemer & Peters, "Algorithms for Learning Markov Field
-//! Policies", stand on the same machinery, which this crate provides (DESIGN.md §2–§3):
+//! Policies", stand on the same machinery, which this crate provides (docs/design.md §2–§3):
 //!
 //! - the environment interface, shaped like gymnasium's: [`Env`], [`Space`] ([`Discrete`],
 //!   [`BoxSpace`]), [`Step`] (`terminated` = no bootstrap, `truncated` = bootstrap), the

@@ -1,4 +1,4 @@
-//! LSTD and LSTD-Q: linear value functions fitted to transitions (DESIGN.md §2).
+//! LSTD and LSTD-Q: linear value functions fitted to transitions (docs/design.md §2).
 //!
 //! Algorithm 1 of the paper refits the values `V̂ = Φw` (or `Q̂ = Φw` over state–action
 //! features) by least-squares temporal differences between episodes; Algorithm 2 and the

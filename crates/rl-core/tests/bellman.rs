@@ -363,7 +363,7 @@ proptest! {
     }
 }
 
-/// The pitfall of DESIGN.md §3: with free weights and an invertible `K_π`, any rewards are
+/// The pitfall of docs/design.md §3: with free weights and an invertible `K_π`, any rewards are
 /// fitted exactly, whatever the policy; a penalty makes the error positive.
 #[test]
 fn unregularised_step_error_fits_anything() {

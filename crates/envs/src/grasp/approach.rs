@@ -1,4 +1,4 @@
-//! The approach of the open hand along a surface normal (DESIGN.md §5, "Grasp": "approach
+//! The approach of the open hand along a surface normal (docs/design.md §5, "Grasp": "approach
 //! along −normal until the palm or a finger point is within 5 mm of the cloud").
 //!
 //! # The motion
@@ -48,7 +48,7 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use super::hand::{BarrettHand, ClosingCloud, FingerJoints, hand_pose};
 use crate::error::EnvError;
 
-/// The default clearance at which the approach stops (DESIGN.md §5: 5 mm), metres.
+/// The default clearance at which the approach stops (docs/design.md §5: 5 mm), metres.
 pub const DEFAULT_CLEARANCE: f64 = 0.005;
 
 /// The pose (world from palm) at which the open hand, approaching `point` along `−normal`

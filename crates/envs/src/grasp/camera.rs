@@ -1,4 +1,4 @@
-//! A simulated pinhole depth camera (DESIGN.md §5, "Depth camera"): ray casting against the
+//! A simulated pinhole depth camera (docs/design.md §5, "Depth camera"): ray casting against the
 //! object's mesh, axial depth noise, grazing-ray and random dropout, optional depth quantisation.
 //!
 //! Camera frame (optical convention): `+z` forward along the optical axis, `+x` right, `+y` down
@@ -27,7 +27,7 @@ pub const NOISE_SIGMA_2: f64 = 1.9e-3;
 pub const NOISE_Z_0: f64 = 0.4;
 
 /// The standard deviation of the axial depth noise at depth `z` (metres):
-/// σ_z(z) = 1.2 mm + 1.9 mm·(z − 0.4 m)² (DESIGN.md §5, a Kinect-style sensor model).
+/// σ_z(z) = 1.2 mm + 1.9 mm·(z − 0.4 m)² (docs/design.md §5, a Kinect-style sensor model).
 pub fn sigma_z(z: f64) -> f64 {
     NOISE_SIGMA_0 + NOISE_SIGMA_2 * (z - NOISE_Z_0).powi(2)
 }
@@ -375,7 +375,7 @@ impl DepthCamera {
     }
 
     /// `n` cameras on a ring around `target`: azimuths `2πk/n` (`k = 0..n`), the given elevation
-    /// (radians above the horizontal plane) and distance — the evaluation protocol of DESIGN.md
+    /// (radians above the horizontal plane) and distance — the evaluation protocol of docs/design.md
     /// §5 uses 8 views at 30° and 0.8 m. Errors as [`DepthCamera::look_at`], or `n = 0`.
     pub fn ring(
         params: ValidCameraParams,

@@ -1,4 +1,4 @@
-//! Point-cloud processing for the grasp environment (DESIGN.md §5): voxel downsampling, surface
+//! Point-cloud processing for the grasp environment (docs/design.md §5): voxel downsampling, surface
 //! normals by local PCA, the scatter-eigenvalue descriptors that feed the reward features R1
 //! (paper §5.2), and the k-NN graph over the points that the MRF policies are defined on.
 

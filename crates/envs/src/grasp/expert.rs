@@ -1,13 +1,13 @@
-//! The expert of the grasp experiment (DESIGN.md §5, paper §5.2): it knows the object's true
+//! The expert of the grasp experiment (docs/design.md §5, paper §5.2): it knows the object's true
 //! mesh and handle, labels every (surface point, orientation) of the MDP with whether closing
 //! there succeeds, picks at every point the orientation it would use, and draws the
 //! demonstrations (the paper trains on six) from its successful grasps.
 //!
-//! # Choices the paper and DESIGN.md leave open
+//! # Choices the paper and docs/design.md leave open
 //!
 //! * **Labels.** Every `(p, o)` with an approach pose is judged by the success test of
 //!   [`TrueMesh::evaluate`]; the expert closes exactly where the grasp succeeds and restarts
-//!   elsewhere (DESIGN.md §5's default full labelling). A point whose approach failed (no
+//!   elsewhere (docs/design.md §5's default full labelling). A point whose approach failed (no
 //!   pose) is labelled restart at every orientation. The cheap criteria go first and a grasp
 //!   that fails one is not simulated further: a handleless object, directions that pass the
 //!   axis test against no segment of the grip polylines (with 8 orientations over 180°, most

@@ -1,4 +1,4 @@
-//! The Barrett hand (DESIGN.md §5, paper §5.2): kinematics, the 30 finger points, the palm disc,
+//! The Barrett hand (docs/design.md §5, paper §5.2): kinematics, the 30 finger points, the palm disc,
 //! hand poses from an approach, and the closing simulation against a point cloud that yields
 //! the 30 binary collision features of the grasp MDP's reward R2.
 //!
@@ -15,7 +15,7 @@
 //!   in the palm plane: `(±25 mm, 0, 0) + 50 mm · uᵢ`. Finger 3 is fixed: its proximal joint is at
 //!   `(0, −50, 0)` mm and its outward direction is `u₃ = (0, −1, 0)`. Hence spread 0 puts fingers
 //!   1 and 2 side by side at `y = +50` mm, both opposing finger 3 at `y = −50` mm (the default
-//!   grasp of DESIGN.md §5); spread 90° makes fingers 1 and 2 oppose each other; spread 180°
+//!   grasp of docs/design.md §5); spread 90° makes fingers 1 and 2 oppose each other; spread 180°
 //!   brings them beside finger 3. The joints lie in the palm plane: the real knuckles stand a
 //!   little above the palm face, a few millimetres we leave out rather than guess.
 //! * **Closing direction.** Every finger closes inwards, in the plane spanned by `z` and its
@@ -66,7 +66,7 @@ pub(crate) const CONTACT_SLACK: f64 = 1e-6;
 const ADVANCE_TOLERANCE: f64 = 1e-7;
 
 /// The hand's dimensions and limits (metres, radians); defaults are the Barrett BH8 numbers of
-/// DESIGN.md §5. Check with [`HandParams::check`].
+/// docs/design.md §5. Check with [`HandParams::check`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HandParams {
     /// Distance of the spread axes of fingers 1 and 2 from the palm's centre line (25 mm).

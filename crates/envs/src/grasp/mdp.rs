@@ -1,4 +1,4 @@
-//! The 3-step grasp MDP of paper §5.2 (DESIGN.md §5, "Grasp"): per view of an object, the
+//! The 3-step grasp MDP of paper §5.2 (docs/design.md §5, "Grasp"): per view of an object, the
 //! processed cloud, the approach and closing of the hand at every (point, orientation), the
 //! reward features R1 and R2, the state graphs the Markov field policies are defined on, the
 //! explicit finite MDP for dynamic programming, and the episodic environment.
@@ -44,7 +44,7 @@
 //!
 //! # The approach's stop
 //!
-//! DESIGN.md §5 stops the approach "when the palm or a finger point is within 5 mm of the
+//! docs/design.md §5 stops the approach "when the palm or a finger point is within 5 mm of the
 //! cloud". The closing counts a finger point as touching when a cloud point is within the
 //! contact distance (6 mm, the fingers' modelled half-thickness), so a stop at 5 mm from the
 //! points themselves would leave the hand touching before it closes — on a mug approached
@@ -146,7 +146,7 @@ pub fn r2_features(contacts: &[bool; FINGER_POINTS]) -> [f64; R2_DIM] {
 
 /// Parameters of the grasp MDP; [`GraspParams::check`] validates them.
 ///
-/// Defaults (DESIGN.md §5): the default camera, 8 views at 30° elevation and 0.8 m, the default
+/// Defaults (docs/design.md §5): the default camera, 8 views at 30° elevation and 0.8 m, the default
 /// cloud processing (5 mm voxels, 10-NN normals, 15 mm descriptors, 6-NN graph), the Barrett
 /// hand at spread 0, 8 orientations over 180° with an angular 2-NN graph, a 5 mm approach
 /// clearance.
@@ -235,7 +235,7 @@ impl GraspParams {
         self
     }
 
-    /// Gap between the hand and the cloud at which the approach stops, metres (DESIGN.md §5:
+    /// Gap between the hand and the cloud at which the approach stops, metres (docs/design.md §5:
     /// 5 mm). The hand's volume is modelled, as in the closing and the success test, by the
     /// balls of the contact distance around its finger points and the slab of the contact
     /// distance about the palm disc, so the approach stops when a finger point or the palm disc

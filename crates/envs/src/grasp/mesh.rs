@@ -106,7 +106,7 @@ impl Mesh {
 }
 
 /// An object to grasp: its mesh, which triangles are the handle, and the grip axis of the
-/// handle as one or more polylines (DESIGN.md §4). Handleless objects (distractors) have no
+/// handle as one or more polylines (docs/design.md §4). Handleless objects (distractors) have no
 /// handle triangle and no grip polyline.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GraspObject {

@@ -1,4 +1,4 @@
-//! The grasp environment (paper §5.2, DESIGN.md §5): grasping unknown objects by their handles
+//! The grasp environment (paper §5.2, docs/design.md §5): grasping unknown objects by their handles
 //! from noisy, self-occluded point clouds with a Barrett hand.
 //!
 //! - Objects with exactly known handles: meshes from OBJ, STL or PLY with their

@@ -1,4 +1,4 @@
-//! Objects to grasp, read from disk (DESIGN.md §4): a mesh (OBJ, STL or PLY) and a sidecar
+//! Objects to grasp, read from disk (docs/design.md §4): a mesh (OBJ, STL or PLY) and a sidecar
 //! `<stem>.object.toml` beside it naming the handle (OBJ groups or face indices) and its grip
 //! axis. The result is a [`GraspObject`] in metres with `+z` up.
 //!

@@ -1,4 +1,4 @@
-//! The success test of a grasp on the true mesh (DESIGN.md §5, paper §5.2): a grasp succeeds iff
+//! The success test of a grasp on the true mesh (docs/design.md §5, paper §5.2): a grasp succeeds iff
 //! it is collision-free on approach, closes with finger 3 and at least one of fingers 1/2 on the
 //! object, touches the object only on handle triangles, and its closing and approach directions
 //! are orthogonal to the handle's grip axis within a tolerance (±22.5°).
@@ -7,7 +7,7 @@
 //! against which their grasps (and the expert's labels) are judged. It works on the object's
 //! exact mesh, prepared once in a [`TrueMesh`].
 //!
-//! # Choices the paper and DESIGN.md leave open
+//! # Choices the paper and docs/design.md leave open
 //!
 //! * **Dense surface sampling.** The closing simulation ([`BarrettHand::close`]) runs against
 //!   points, so the mesh is sampled, deterministically (triangle order, then a fixed order
@@ -80,7 +80,7 @@ use crate::error::EnvError;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SuccessParams {
     /// Largest deviation from orthogonality of the closing and approach directions to the grip
-    /// axis, radians (22.5°, DESIGN.md §5).
+    /// axis, radians (22.5°, docs/design.md §5).
     pub axis_tolerance: f64,
     /// Spacing `h` of the dense surface sampling of the mesh: every surface point lies within
     /// `h` of a sample (metres, 1.5 mm; see the module documentation).

@@ -1,5 +1,5 @@
 //! Readers and writers: DIMACS max-flow, UAI `MARKOV`, and the `.mrf` v1 text format
-//! (DESIGN.md §4), plus a writer of toulbar2's `.wcsp` format for exact optima of models
+//! (docs/design.md §4), plus a writer of toulbar2's `.wcsp` format for exact optima of models
 //! whose costs a UAI file cannot carry to toulbar2.
 //!
 //! Every reader takes plain text or gzip, recognised by the magic bytes `1f 8b` rather than

@@ -1,4 +1,4 @@
-//! Procedural objects with exactly known handles (DESIGN.md §5, "procedural and real meshes"):
+//! Procedural objects with exactly known handles (docs/design.md §5, "procedural and real meshes"):
 //! their handle triangles and grip axis come from the construction, not from labelling.
 
 use std::f64::consts::TAU;

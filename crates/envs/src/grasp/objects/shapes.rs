@@ -1,4 +1,4 @@
-//! More procedural objects with exactly known handles (DESIGN.md §5): a mug with a
+//! More procedural objects with exactly known handles (docs/design.md §5): a mug with a
 //! ring handle, a pitcher, a kettle and a bucket with bail handles over the top, a teapot, and a
 //! handleless bottle; and [`procedural_object`], the factory behind `procedural:<kind>:<seed>`.
 //!
@@ -10,7 +10,7 @@
 //! handle enters a body, as on the real mugs of `data/objects/`. Metres, `+z` up, base at
 //! `z = 0`, the body's axis on `z`, side handles on the `+x` side, bails in the `xz` plane.
 //!
-//! Choices the paper and DESIGN.md leave open:
+//! Choices the paper and docs/design.md leave open:
 //! - **Where tubes end.** A tube entering a walled (open) body ends at mid-wall, and enters it
 //!   horizontally (mug arms, bucket ears) or, for the ring handle, at a slant small enough that
 //!   its cap stays within the wall (`tube_radius · cos γ ≤ wall / 2`, with `γ` the angle of the
