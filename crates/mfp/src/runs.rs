@@ -724,6 +724,50 @@ fn toml_key(k: &str) -> String {
     }
 }
 
+/// The shards of the parts of a merge (`shards`: those that name one) are slices of one
+/// count `N` and cover `0..N`, checked before anything is written: a missing slice would
+/// otherwise surface as a missing unit after the merge folder was filled. Parts without a
+/// shard (a whole run, perhaps interrupted) are allowed beside them.
+fn check_coverage(parts: &[PathBuf], shards: &[(PathBuf, String)]) -> Result<(), CliError> {
+    let mut parsed: Vec<Shard> = Vec::with_capacity(shards.len());
+    for (p, s) in shards {
+        parsed.push(s.parse().map_err(|reason: String| CliError::Run {
+            path: p.join(MANIFEST),
+            reason: format!("its shard {reason}"),
+        })?);
+    }
+    let Some(first) = parsed.first() else {
+        return Ok(());
+    };
+    if let Some(other) = parsed.iter().find(|s| s.count != first.count) {
+        return Err(CliError::Invalid {
+            name: "PART",
+            reason: format!(
+                "the parts are slices of different counts: {first} and {other}; merge the \
+                 parts of one sharding"
+            ),
+        });
+    }
+    if parsed.len() == parts.len() && parsed.len() < first.count {
+        let missing: Vec<String> = (0..first.count)
+            .filter(|i| !parsed.iter().any(|s| s.index == *i))
+            .map(|i| format!("{i}/{}", first.count))
+            .collect();
+        return Err(CliError::Invalid {
+            name: "PART",
+            reason: format!(
+                "{} missing: give every part of the run",
+                if missing.len() == 1 {
+                    format!("shard {} is", missing[0])
+                } else {
+                    format!("shards {} are", missing.join(", "))
+                }
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// `mfp merge --out OUT PART...` (module docs): returns the parts' shared manifest after
 /// checking that they are parts of one experiment and config and copying their units into
 /// `out/trials`. The caller then runs the experiment from the manifest's config with
@@ -736,7 +780,7 @@ pub fn merge_parts(out: &Path, parts: &[PathBuf]) -> Result<Manifest, CliError> 
         });
     };
     let head = Manifest::read(first)?;
-    let mut shards: Vec<String> = Vec::new();
+    let mut shards: Vec<(PathBuf, String)> = Vec::new();
     for p in parts {
         let m = Manifest::read(p)?;
         if m.experiment != head.experiment || m.fingerprint != head.fingerprint {
@@ -751,15 +795,16 @@ pub fn merge_parts(out: &Path, parts: &[PathBuf]) -> Result<Manifest, CliError> 
             });
         }
         if let Some(s) = &m.shard {
-            if shards.contains(s) {
+            if shards.iter().any(|(_, t)| t == s) {
                 return Err(CliError::Run {
                     path: p.clone(),
                     reason: format!("shard {s} is given twice"),
                 });
             }
-            shards.push(s.clone());
+            shards.push((p.clone(), s.clone()));
         }
     }
+    check_coverage(parts, &shards)?;
     if out.exists() && !out.is_dir() {
         return Err(CliError::Invalid {
             name: "--out",
@@ -968,6 +1013,26 @@ mod tests {
             .map(|t| ctx.unit(&format!("m/{t}"), || Ok(0)).unwrap())
             .collect();
         assert_eq!(all, vec![0, 10, 20, 30, 40]);
+        // A missing slice is refused before anything is written.
+        let lone = d.join("lone");
+        let err = merge_parts(&lone, std::slice::from_ref(&p1)).unwrap_err();
+        assert!(err.to_string().contains("0/2 is missing"), "{err}");
+        assert!(!lone.exists());
+        // So are slices of different counts.
+        let third = d.join("third");
+        RunContext::open(
+            "toy",
+            "a = 1\n",
+            Some(&third),
+            &RunArgs {
+                shard: Some(Shard { index: 1, count: 3 }),
+                ..RunArgs::default()
+            },
+        )
+        .unwrap();
+        let err = merge_parts(&lone, &[p0.clone(), third]).unwrap_err();
+        assert!(err.to_string().contains("different counts"), "{err}");
+        assert!(!lone.exists());
         // A part of another config is refused.
         let other = d.join("other");
         RunContext::open(

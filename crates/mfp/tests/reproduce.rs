@@ -209,16 +209,13 @@ fn a_tiny_reproduction_writes_a_report_and_merges_bit_identically() {
     }
     assert!(merged.join("report.md").is_file());
 
-    // A missing part: merging fails and names the missing unit.
-    let out = mfp(&[
-        "merge",
-        "--out",
-        dir.path().join("m2").to_str().unwrap(),
-        &parts[0],
-    ]);
+    // A missing part: merging fails, names the missing shard and writes nothing.
+    let m2 = dir.path().join("m2");
+    let out = mfp(&["merge", "--out", m2.to_str().unwrap(), &parts[0]]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("missing"), "{err}");
+    assert!(!m2.exists(), "a refused merge writes nothing");
 }
 
 #[test]
