@@ -124,7 +124,8 @@ enum Command {
     Config {
         /// The experiment.
         experiment: mfp::reproduce::ConfigName,
-        /// With `reproduce`: the `--full` preset instead of `--quick`.
+        /// The `--full` settings: the full preset of `reproduce` (and its grasp settings), or
+        /// `full = true` for the other experiments.
         #[arg(long)]
         full: bool,
         /// Print one JSON object as the last line of stdout (the TOML in `"config"`).

@@ -295,25 +295,37 @@ pub fn config_defaults(
     Ok(match which {
         ConfigName::Cartpole => runs::config_template(
             &header("mfp cartpole"),
-            &CartpoleOptions::default(),
+            &CartpoleOptions {
+                full,
+                ..CartpoleOptions::default()
+            },
             &sub("cartpole"),
         ),
         ConfigName::Gridworld => runs::config_template(
             &header("mfp gridworld"),
-            &GridworldOptions::default(),
+            &GridworldOptions {
+                full,
+                ..GridworldOptions::default()
+            },
             &sub("gridworld"),
         ),
         ConfigName::GridworldIrl => runs::config_template(
             &header("mfp gridworld --irl"),
             &GridworldOptions {
                 irl: true,
+                full,
                 ..GridworldOptions::default()
             },
             &sub("gridworld"),
         ),
         ConfigName::Grasp => runs::config_template(
             &header("mfp grasp"),
-            &GraspOptions::default(),
+            // The grasp experiment has no --full of its own: the full preset's settings.
+            &if full {
+                ReproduceConfig::full().grasp
+            } else {
+                GraspOptions::default()
+            },
             &sub("grasp"),
         ),
         ConfigName::Reproduce => runs::config_text(
@@ -472,7 +484,13 @@ pub fn merge(out: &Path, parts: &[PathBuf]) -> Result<ReproduceResult, CliError>
             runs::merge_parts(&out.join(e.name()), &sub)?;
             ran.push(run_one(e, &config, out, &merging)?);
         }
-        let preset = if head.config.contains("--full") {
+        // The config's first line, `# mfp reproduce --<preset>: ...` (reproduce above).
+        let preset = if head
+            .config
+            .lines()
+            .next()
+            .is_some_and(|l| l.contains("reproduce --full"))
+        {
             "full"
         } else {
             "quick"

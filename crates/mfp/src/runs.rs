@@ -196,6 +196,11 @@ pub struct Manifest {
     pub shard: Option<String>,
     /// The version of mfp that wrote it.
     pub mfp: String,
+    /// The git commit of the build that wrote it (`unknown` outside a git checkout): parts of
+    /// one run written by different builds may not merge into what one build computes, and
+    /// `mfp merge` warns about them.
+    #[serde(default)]
+    pub commit: String,
 }
 
 impl Manifest {
@@ -204,7 +209,17 @@ impl Manifest {
         let path = dir.join(MANIFEST);
         let bytes = persist::read_bounded(&path).map_err(|e| CliError::Run {
             path: path.clone(),
-            reason: e.to_string(),
+            reason: match e {
+                persist::PersistError::Io { source, .. }
+                    if source.kind() == std::io::ErrorKind::NotFound =>
+                {
+                    "no run manifest here: not a run folder (one that --out of an experiment or \
+                     `mfp reproduce` wrote)"
+                        .into()
+                }
+                persist::PersistError::Io { source, .. } => source.to_string(),
+                other => other.to_string(),
+            },
         })?;
         let m: Manifest = serde_json::from_slice(&bytes).map_err(|e| CliError::Run {
             path: path.clone(),
@@ -359,6 +374,7 @@ impl RunContext {
                 args.shard.map(|s| s.to_string())
             },
             mfp: env!("CARGO_PKG_VERSION").to_string(),
+            commit: env!("MFP_GIT_COMMIT").to_string(),
         };
         let text = serde_json::to_string_pretty(&manifest).unwrap_or_default();
         crate::commands::write_atomic(&manifest_path, format!("{text}\n").as_bytes())?;
@@ -793,6 +809,18 @@ pub fn merge_parts(out: &Path, parts: &[PathBuf]) -> Result<Manifest, CliError> 
                     first_difference(&head.config, &m.config)
                 ),
             });
+        }
+        if m.commit != head.commit || m.mfp != head.mfp {
+            tracing::warn!(
+                part = %p.display(),
+                "written by mfp {} at commit {}, {} by mfp {} at commit {}: a merge of parts \
+                 from different builds may differ from an unsharded run",
+                m.mfp,
+                m.commit,
+                first.display(),
+                head.mfp,
+                head.commit
+            );
         }
         if let Some(s) = &m.shard {
             if shards.iter().any(|(_, t)| t == s) {
