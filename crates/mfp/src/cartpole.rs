@@ -51,8 +51,10 @@
 //! and `report.md` (the command, the claims, a table of summaries, whether the MRF prior
 //! helped and by how much, the reference's level, the ε ordering, the timings and the
 //! parameters; see [`crate::experiment`] for the statistics and the rule that phrases the
-//! verdicts). Nothing is written when an argument is invalid: every check runs before the
-//! run folder is opened.
+//! verdicts), and `models/<method>/<i>.mfpm`: the policy parameters each learning method's
+//! trial `i` executed in its last episode ([`experiment::SavedPolicy`]; [`replay`] runs one
+//! again). Nothing is written when an argument is invalid: every check runs before the run
+//! folder is opened.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;

@@ -51,7 +51,10 @@
 //! `timings.json` (command line, wall time, units computed and loaded, each trial's seconds),
 //! `regret_<family>.svg` and `.png` per family, and `report.md` (the command, the claims,
 //! final regret ± standard error per method and family, whether the prior helped, the ε
-//! ordering, the timings and the parameters). Nothing is written when an argument is invalid.
+//! ordering, the timings and the parameters), and `models/<family>/<method>/<i>.mfpm`: the
+//! policy (an action per step and state) each method's trial `i` executed in its last episode
+//! ([`experiment::SavedPolicy`]; [`evaluate_saved`] values it again on the trial's grid).
+//! Nothing is written when an argument is invalid.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
