@@ -49,10 +49,12 @@ fuzz_target!(|data: &[u8]| {
     framed.extend_from_slice(data);
     for bytes in [data, framed.as_slice()] {
         if let Some(saved) = round_trip::<SavedPolicy>(bytes) {
-            // A decoded config is arbitrary text: replaying it is an error or a value. Large
-            // grids are left out, so that one input stays fast.
-            if saved.config.len() < 4096 && !saved.config.contains("size") {
-                let _ = mfp::cartpole::replay(&saved);
+            // A decoded config is arbitrary text: replaying it is an error or a value. Grids
+            // above 16 × 16 are left out, so that one input stays fast.
+            let _ = mfp::cartpole::replay(&saved);
+            let small = toml::from_str::<mfp::gridworld::GridworldOptions>(&saved.config)
+                .map_or(true, |o| o.size <= 16);
+            if small {
                 let _ = mfp::gridworld::evaluate_saved(&saved);
             }
         }
