@@ -78,7 +78,7 @@ pub enum PersistError {
         source: std::io::Error,
     },
     /// The bytes do not start with [`MAGIC`].
-    #[error("not an mfp model file (its first bytes are not `MFPMODEL`)")]
+    #[error("not an mfp model file: a model, policy or stored unit starts with `MFPMODEL`")]
     NotAModel,
     /// The envelope's layout is another version.
     #[error(
@@ -117,7 +117,7 @@ pub enum PersistError {
         writer: String,
     },
     /// The bytes are not a valid encoding (truncated, corrupt, trailing bytes).
-    #[error("corrupt model file ({what}): {reason}")]
+    #[error("corrupt mfp file ({what}): {reason}")]
     Corrupt {
         /// Which part failed: the header or the payload.
         what: &'static str,
