@@ -247,6 +247,17 @@ fn every_default_config_reads_back_and_bad_keys_are_named() {
         toml::to_string(&file).unwrap(),
         toml::to_string(&default).unwrap()
     );
+    // `--full` prints the full settings: the experiments' `full = true`, the full preset's
+    // grasp seeds and trials.
+    for (e, key, value) in [
+        ("cartpole", "full", "true"),
+        ("gridworld", "full", "true"),
+        ("grasp", "seeds", "10"),
+    ] {
+        let text = String::from_utf8(ok(&mfp(&["config", e, "--full"])).stdout.clone()).unwrap();
+        let table: toml::Table = text.parse().unwrap();
+        assert_eq!(table[key].to_string(), value, "{e}: {text}");
+    }
     // Unknown sections and keys of a reproduce config are errors naming them, and write
     // nothing.
     for (bad, key) in [
