@@ -274,9 +274,13 @@ struct TrialFile {
     payload: Vec<u8>,
 }
 
+/// Version 2: the forward experiments' units (`crate::experiment::TrialUnit`) hold the trial's
+/// last policy. The payloads are opaque to the envelope, so the version counts the layouts of
+/// every driver's units: a folder stored by a build with other layouts is refused on
+/// `--resume` or `mfp merge` with the envelope's version error, not a decoding error.
 impl Persist for TrialFile {
     const KIND: &'static str = "mfp::TrialFile";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
 }
 
 /// Where a driver's units go, and which it computes (module docs).
