@@ -2,28 +2,12 @@
 //! a non-zero exit and a one-line error on bad input.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
 use mrf_infer::{Label, read_model};
 use serde_json::Value;
 
-fn mfp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mfp"))
-        .args(args)
-        .output()
-        .expect("the mfp binary runs")
-}
-
-fn last_json(out: &Output) -> Value {
-    assert!(
-        out.status.success(),
-        "mfp failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let stdout = String::from_utf8(out.stdout.clone()).expect("utf-8 stdout");
-    let last = stdout.lines().last().expect("a last line");
-    serde_json::from_str(last).expect("the last line is one JSON object")
-}
+mod common;
+use common::{last_json, mfp};
 
 /// The `energy` that `mfp infer FILE ARGS… --json` reports.
 fn infer_energy(file: &Path, args: &[&str]) -> f64 {

@@ -4,35 +4,15 @@
 //! the seed, and refuse bad input with a one-line error before writing anything.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
 use serde_json::Value;
 
-fn mfp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mfp"))
-        .args(args)
-        .output()
-        .expect("the mfp binary runs")
-}
+mod common;
+use common::{last_json, mfp};
 
 /// `mfp` with rayon's pool at `threads` threads.
-fn mfp_threads(args: &[&str], threads: usize) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mfp"))
-        .args(args)
-        .env("RAYON_NUM_THREADS", threads.to_string())
-        .output()
-        .expect("the mfp binary runs")
-}
-
-fn last_json(out: &Output) -> Value {
-    assert!(
-        out.status.success(),
-        "mfp failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let stdout = String::from_utf8(out.stdout.clone()).expect("utf-8 stdout");
-    let last = stdout.lines().last().expect("a last line");
-    serde_json::from_str(last).expect("the last line is one JSON object")
+fn mfp_threads(args: &[&str], threads: usize) -> std::process::Output {
+    common::mfp_threads(args, Some(threads))
 }
 
 const CARTPOLE_METHODS: [&str; 7] = [

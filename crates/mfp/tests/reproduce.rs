@@ -3,33 +3,9 @@
 //! back, and a sharded reproduction merged equals the unsharded one byte for byte.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-use serde_json::Value;
-
-fn mfp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mfp"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("the mfp binary runs")
-}
-
-fn ok(out: &Output) -> &Output {
-    assert!(
-        out.status.success(),
-        "mfp failed: {}\n{}",
-        String::from_utf8_lossy(&out.stderr),
-        String::from_utf8_lossy(&out.stdout)
-    );
-    out
-}
-
-fn last_json(out: &Output) -> Value {
-    let text = String::from_utf8_lossy(&ok(out).stdout).into_owned();
-    let line = text.lines().last().expect("a line on stdout");
-    serde_json::from_str(line).expect("the last line is JSON")
-}
+mod common;
+use common::{last_json, mfp, ok, tree};
 
 /// Every experiment at a size that runs in seconds.
 const TINY: &str = r#"
@@ -69,23 +45,13 @@ fn tiny_config(dir: &Path) -> PathBuf {
 
 /// Every file under `dir` (relative path, bytes), sorted.
 fn files(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.push((
-                    p.strip_prefix(dir).unwrap().to_path_buf(),
-                    std::fs::read(&p).unwrap(),
-                ));
-            }
-        }
-    }
-    out.sort();
-    out
+    tree(dir)
+        .into_iter()
+        .map(|p| {
+            let b = std::fs::read(dir.join(&p)).unwrap();
+            (p, b)
+        })
+        .collect()
 }
 
 /// The outputs that must not depend on sharding: every experiment's metrics, figures, config

@@ -6,65 +6,15 @@
 //! trials of a few episodes), so each test takes seconds.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use serde_json::Value;
 
-fn mfp_env(args: &[&str], threads: Option<usize>) -> Output {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_mfp"));
-    c.args(args);
-    if let Some(t) = threads {
-        c.env("RAYON_NUM_THREADS", t.to_string());
-    }
-    c.output().expect("the mfp binary runs")
-}
-
-/// Runs `mfp ARGS --json` and returns the last line of stdout as JSON.
-fn mfp_json(args: &[&str]) -> Value {
-    json_of(&mfp_env(&[args, &["--json"]].concat(), None))
-}
-
-fn json_of(out: &Output) -> Value {
-    assert!(
-        out.status.success(),
-        "mfp failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let stdout = String::from_utf8(out.stdout.clone()).expect("utf-8 stdout");
-    let last = stdout.lines().last().expect("a last line");
-    serde_json::from_str(last).expect("the last line is one JSON object")
-}
-
-fn bytes(path: &Path) -> Vec<u8> {
-    std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+mod common;
+use common::{bytes, last_json, mfp_json, mfp_threads, s, tree};
 
 /// The stored units of a run folder, as paths relative to its `trials/`.
 fn units(dir: &Path) -> Vec<PathBuf> {
     tree(&dir.join("trials"))
-}
-
-/// The files under `root`, as sorted paths relative to it.
-fn tree(root: &Path) -> Vec<PathBuf> {
-    let root = root.to_path_buf();
-    let mut out = Vec::new();
-    let mut stack = vec![root.clone()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.push(p.strip_prefix(&root).unwrap().to_path_buf());
-            }
-        }
-    }
-    out.sort();
-    out
 }
 
 /// The files of a finished run that must not depend on how it was run.
@@ -224,7 +174,7 @@ fn resume_recomputes_only_the_missing_trials(args: &[&str], gone: &[&str]) {
         "a finished trial is not rewritten"
     );
     // Resuming with another config is refused, naming the line that differs.
-    let o = mfp_env(
+    let o = mfp_threads(
         &[
             args,
             &["--seed", "7", "--resume", "--out", s(&out), "--json"],
@@ -252,7 +202,7 @@ fn gridworld_resume_recomputes_only_the_missing_trials() {
 /// `mfp config cartpole` with `key = value` lines replaced (or added where the template
 /// leaves the key commented out).
 fn cartpole_config(dir: &Path, name: &str, set: &[(&str, &str)]) -> PathBuf {
-    let o = mfp_env(&["config", "cartpole"], None);
+    let o = mfp_threads(&["config", "cartpole"], None);
     assert!(o.status.success());
     let mut text = String::from_utf8(o.stdout).unwrap();
     for (k, v) in set {
@@ -356,7 +306,7 @@ fn cartpole_config_file_sets_the_options_under_the_flags() {
     ] {
         let f = cartpole_config(d, name, &[base[0], base[2], set]);
         let never = d.join(format!("never-{name}"));
-        let o = mfp_env(
+        let o = mfp_threads(
             &["cartpole", "--config", s(&f), "--out", s(&never), "--json"],
             None,
         );
@@ -375,7 +325,7 @@ fn metrics_do_not_depend_on_the_thread_count() {
         let mut got = Vec::new();
         for threads in [1, 2] {
             let out = dir.path().join(format!("{name}-{threads}"));
-            json_of(&mfp_env(
+            last_json(&mfp_threads(
                 &[args, &["--out", s(&out), "--json"]].concat(),
                 Some(threads),
             ));

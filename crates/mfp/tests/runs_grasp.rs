@@ -5,7 +5,6 @@
 //! 1 noise seed: 2 test views, of which view 0 shows the handle).
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use serde_json::Value;
 
@@ -19,23 +18,8 @@ const METHODS: [&str; 6] = [
     "amn-max-margin",
 ];
 
-fn mfp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mfp"))
-        .args(args)
-        .output()
-        .expect("the mfp binary runs")
-}
-
-fn last_json(out: &Output) -> Value {
-    assert!(
-        out.status.success(),
-        "mfp failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let stdout = String::from_utf8(out.stdout.clone()).expect("utf-8 stdout");
-    let last = stdout.lines().last().expect("a last line");
-    serde_json::from_str(last).expect("the last line is one JSON object")
-}
+mod common;
+use common::{bytes, json_file, last_json, mfp};
 
 /// The tiny `mfp grasp` of tests/experiments.rs (`tiny_grasp_args`) into `out`, with `extra`.
 fn tiny_grasp(out: &Path, extra: &[&str]) -> Value {
@@ -55,14 +39,6 @@ fn tiny_grasp(out: &Path, extra: &[&str]) -> Value {
     ];
     args.extend_from_slice(extra);
     last_json(&mfp(&args))
-}
-
-fn bytes(path: &Path) -> Vec<u8> {
-    std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
-
-fn json_file(path: &Path) -> Value {
-    serde_json::from_slice(&bytes(path)).unwrap()
 }
 
 /// The files that must not depend on how the run was split or resumed.

@@ -26,17 +26,12 @@ const TINY: [&str; 10] = [
     "1",
 ];
 
+mod common;
+use common::{bytes, json_file as json, ok};
+
+/// `mfp ARGS`, which must succeed.
 fn mfp(args: &[&str]) -> Output {
-    let o = Command::new(env!("CARGO_BIN_EXE_mfp"))
-        .args(args)
-        .output()
-        .expect("the mfp binary runs");
-    assert!(
-        o.status.success(),
-        "mfp {args:?} failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    o
+    ok(&common::mfp(args)).clone()
 }
 
 fn tiny(out: &Path, extra: &[&str]) -> Output {
@@ -44,14 +39,6 @@ fn tiny(out: &Path, extra: &[&str]) -> Output {
     args.extend(["--out", out.to_str().unwrap()]);
     args.extend(extra);
     mfp(&args)
-}
-
-fn bytes(path: &Path) -> Vec<u8> {
-    std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
-
-fn json(path: &Path) -> Value {
-    serde_json::from_slice(&bytes(path)).unwrap()
 }
 
 /// The unsharded run, shared by the tests that only read it.
