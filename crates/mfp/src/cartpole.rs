@@ -308,17 +308,7 @@ pub fn replay(saved: &experiment::SavedPolicy) -> Result<f64, CliError> {
             reason: "a cart-pole policy is a parameter vector".into(),
         });
     };
-    if saved.experiment != EXPERIMENT {
-        return Err(CliError::Invalid {
-            name: "policy",
-            reason: format!("a policy of `{}`, not of `{EXPERIMENT}`", saved.experiment),
-        });
-    }
-    let opts: CartpoleOptions = toml::from_str(&saved.config).map_err(|e| CliError::Invalid {
-        name: "policy",
-        reason: format!("its config does not read back: {e}"),
-    })?;
-    let task = task(&opts)?;
+    let task = task(&saved.options::<CartpoleOptions>(EXPERIMENT)?)?;
     let rollout = task.rollout(
         theta,
         rl_core::episode_seed(saved.seed, saved.episode as u64),
@@ -484,24 +474,14 @@ pub fn run(opts: &CartpoleOptions, args: &RunArgs) -> Result<Outcome, CliError> 
     }
     summary["computed"] = json!(ctx.computed());
     summary["loaded"] = json!(ctx.loaded());
-    summary["claims"] = json!(
-        claims
-            .iter()
-            .map(|c| format!("{}: {}", c.verdict, c.claim))
-            .collect::<Vec<_>>()
-    );
-    Ok(Outcome {
-        experiment: EXPERIMENT,
-        json,
-        summary,
-        claims,
-        figures: if opts.out.is_some() {
-            figures
-        } else {
-            Vec::new()
-        },
-        complete: true,
-    })
+    let figures = if opts.out.is_some() {
+        figures
+    } else {
+        Vec::new()
+    };
+    Ok(Outcome::complete(
+        EXPERIMENT, json, summary, claims, figures,
+    ))
 }
 
 /// The reference controller's episode on `plant`, as a record.

@@ -53,14 +53,14 @@ use policy_search::{
     EpisodeRecord, ExecutedPolicy, LearningCurve, MeanStderr, ReachSummary, SearchError,
     SearchObserver,
 };
-use rl_core::persist::{self, Persist};
+use rl_core::persist::Persist;
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
 
 use crate::commands::{CliError, write_atomic};
-use crate::runs::{Claim, RunContext, Verdict};
+use crate::runs::{self, Claim, RunContext, Verdict};
 
 /// Episodes at the end of the budget whose mean is the final level.
 pub const FINAL_EPISODES: usize = 20;
@@ -154,8 +154,23 @@ impl Persist for SavedPolicy {
     const VERSION: u32 = 1;
 }
 
-/// The folder of the saved policies in a run folder.
-pub const POLICIES_DIR: &str = "models";
+impl SavedPolicy {
+    /// The options of the run that saved it, read back from its config, for a policy of
+    /// `experiment`. Errors: a policy of another experiment, a config that does not read back.
+    pub fn options<T: serde::de::DeserializeOwned>(&self, experiment: &str) -> Result<T, CliError> {
+        let bad = |reason: String| CliError::Invalid {
+            name: "policy",
+            reason,
+        };
+        if self.experiment != experiment {
+            return Err(bad(format!(
+                "a policy of `{}`, not of `{experiment}`",
+                self.experiment
+            )));
+        }
+        toml::from_str(&self.config).map_err(|e| bad(format!("its config does not read back: {e}")))
+    }
+}
 
 /// Saves every trial's learned policy of `runs` as `out/models/<method>/<i>.mfpm`
 /// ([`SavedPolicy`]), after removing what an earlier run left in `out/models`. `seed` is the
@@ -167,13 +182,8 @@ pub fn save_policies(
     config: &str,
     runs: &[&MethodRun],
 ) -> Result<usize, CliError> {
-    let dir = out.join(POLICIES_DIR);
-    if dir.exists() {
-        std::fs::remove_dir_all(&dir).map_err(|source| CliError::Io {
-            path: dir.clone(),
-            source,
-        })?;
-    }
+    runs::clear_models(out)?;
+    let dir = out.join(runs::MODELS_DIR);
     let mut written = 0;
     for run in runs {
         for (i, (policy, records)) in run.policies.iter().zip(&run.records).enumerate() {
@@ -191,13 +201,8 @@ pub fn save_policies(
                 policy: policy.clone(),
                 config: config.to_string(),
             };
-            let path = dir
-                .join(&run.name)
-                .join(format!("{i}.{}", crate::gridworld_irl::MODEL_EXT));
-            persist::save(&path, &saved).map_err(|e| CliError::Run {
-                path: path.clone(),
-                reason: e.to_string(),
-            })?;
+            let path = dir.join(&run.name).join(format!("{i}.{}", runs::MODEL_EXT));
+            runs::save_model(&path, &saved)?;
             written += 1;
         }
     }
@@ -332,13 +337,15 @@ where
                     last: None,
                 };
                 let records = trial(i, rl_core::episode_seed(seed, i as u64), &mut observer)?;
+                // The policy of the last episode (none if the method reported none for it).
                 let policy = observer
                     .last
-                    .filter(|(k, _)| Some(*k + 1) == Some(records.len()));
+                    .filter(|(k, _)| *k + 1 == records.len())
+                    .map(|(_, p)| p);
                 Ok(TrialUnit {
                     records,
                     seconds: start.elapsed().as_secs_f64(),
-                    policy: policy.map(|(_, p)| p),
+                    policy,
                 })
             });
             if !computed.load(Ordering::Relaxed) {

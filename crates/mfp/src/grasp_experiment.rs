@@ -362,14 +362,8 @@ fn check_options(opts: &GraspOptions) -> Result<(), CliError> {
             reason: format!("{} is more than the {} views", opts.train_views, opts.views),
         });
     }
-    if let Some(out) = &opts.out
-        && out.exists()
-        && !out.is_dir()
-    {
-        return Err(CliError::Invalid {
-            name: "--out",
-            reason: format!("{} exists and is not a folder", out.display()),
-        });
+    if let Some(out) = &opts.out {
+        crate::runs::check_out(out)?;
     }
     Ok(())
 }
@@ -681,8 +675,6 @@ pub fn run(opts: &GraspOptions, args: &RunArgs) -> Result<Outcome, CliError> {
         "plan_seconds_mean": st.methods.iter().zip(&plan_stats)
             .map(|(m, s)| (m.name().to_string(), json!(round3(s.0))))
             .collect::<Map<String, Value>>(),
-        "claims": claims.iter().map(|c| format!("{}: {}", c.verdict, c.claim))
-            .collect::<Vec<_>>(),
         "units": {"computed": ctx.computed(), "loaded": ctx.loaded()},
         "wall_seconds": round3(wall.elapsed().as_secs_f64()),
     });
@@ -691,26 +683,22 @@ pub fn run(opts: &GraspOptions, args: &RunArgs) -> Result<Outcome, CliError> {
         figures = write_outputs(out, &run, &json, &ctx)?;
         summary["out"] = json!(out.display().to_string());
     }
-    Ok(Outcome {
-        experiment: EXPERIMENT,
-        json,
-        summary,
-        claims,
-        figures,
-        complete: true,
-    })
+    Ok(Outcome::complete(
+        EXPERIMENT, json, summary, claims, figures,
+    ))
 }
 
-/// Saves every model to `out/models/<method>.mfpm` (atomic, [`rl_core::persist::save`]).
+/// Saves every model to `out/models/<method>.mfpm` (atomic, [`runs::save_model`]), after
+/// removing what an earlier run left in `out/models`.
 fn save_models(out: &Path, models: &[GraspModel]) -> Result<(), CliError> {
+    runs::clear_models(out)?;
     for model in models {
-        let path = out
-            .join("models")
-            .join(format!("{}.mfpm", model.method().name()));
-        rl_core::persist::save(&path, model).map_err(|e| CliError::Run {
-            path: path.clone(),
-            reason: format!("cannot save the model: {e}"),
-        })?;
+        let path = out.join(runs::MODELS_DIR).join(format!(
+            "{}.{}",
+            model.method().name(),
+            runs::MODEL_EXT
+        ));
+        runs::save_model(&path, model)?;
     }
     Ok(())
 }

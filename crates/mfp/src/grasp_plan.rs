@@ -194,14 +194,8 @@ pub fn plan(opts: &PlanOptions) -> Result<Value, CliError> {
             reason: format!("{v} is not below the {} views", opts.views),
         });
     }
-    if let Some(out) = &opts.out
-        && out.exists()
-        && !out.is_dir()
-    {
-        return Err(CliError::Invalid {
-            name: "--out",
-            reason: format!("{} exists and is not a folder", out.display()),
-        });
+    if let Some(out) = &opts.out {
+        crate::runs::check_out(out)?;
     }
     let model = load_model(&opts.model)?;
     let object = crate::grasp_experiment::object_spec(&opts.object)?;

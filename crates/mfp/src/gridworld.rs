@@ -59,7 +59,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use envs::{GridFamily, GridFamilyParams, ValidGridFamilyParams};
+use envs::{EnvError, GridFamily, GridFamilyParams, Gridworld, ValidGridFamilyParams};
 use policy_search::{MeanStderr, SearchObserver, TabularMrfSearch, TabularSearchParams};
 use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
@@ -84,6 +84,15 @@ pub const FULL_TRIALS: usize = 50;
 pub const REGRET_TOLERANCE: f64 = 0.01;
 /// The random stream of a trial's grid (the method's own streams are 0 and 1).
 const GRID_STREAM: u64 = 0x6772_6964;
+
+/// The grid of the trial seeded `seed` ([`rl_core::episode_seed`] of the run's seed and the
+/// trial): drawn from `params` on a stream of its own, so that trial `i` meets the same grid in
+/// every method and in both gridworld experiments.
+pub fn trial_grid(params: &ValidGridFamilyParams, seed: u64) -> Result<Gridworld, EnvError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(GRID_STREAM);
+    params.sample(&mut rng)
+}
 
 /// `--family`.
 #[derive(
@@ -259,44 +268,22 @@ pub fn evaluate_saved(saved: &experiment::SavedPolicy) -> Result<f64, CliError> 
     else {
         return Err(bad("a gridworld policy is a table of actions".into()));
     };
-    if saved.experiment != EXPERIMENT {
-        return Err(bad(format!(
-            "a policy of `{}`, not of `{EXPERIMENT}`",
-            saved.experiment
-        )));
-    }
-    let opts: GridworldOptions = toml::from_str(&saved.config)
-        .map_err(|e| bad(format!("its config does not read back: {e}")))?;
+    let opts: GridworldOptions = saved.options(EXPERIMENT)?;
     let family = [GridFamily::Smooth, GridFamily::Rough]
         .into_iter()
         .find(|&f| saved.method.starts_with(&format!("{}/", family_name(f))))
         .ok_or_else(|| bad(format!("`{}` names no gridworld family", saved.method)))?;
     let params = GridFamilyParams::new(family, opts.size, opts.size).check()?;
-    let mut rng = ChaCha8Rng::seed_from_u64(saved.seed);
-    rng.set_stream(GRID_STREAM);
-    let grid = params
-        .sample(&mut rng)
-        .map_err(policy_search::SearchError::from)?;
+    let grid = trial_grid(&params, saved.seed).map_err(policy_search::SearchError::from)?;
     let mdp = grid.mdp();
-    if (*horizon, *states) != (mdp.horizon(), mdp.num_states()) || actions.len() != horizon * states
-    {
+    if (*horizon, *states) != (mdp.horizon(), mdp.num_states()) {
         return Err(bad(format!(
-            "{} actions for {horizon} steps × {states} states; the grid has {} × {}",
-            actions.len(),
+            "a policy of {horizon} steps × {states} states; the grid has {} × {}",
             mdp.horizon(),
             mdp.num_states()
         )));
     }
-    let rules = actions
-        .chunks(*states)
-        .map(|row| rl_core::DeterministicPolicy::new(mdp.num_actions(), row.to_vec()))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(policy_search::SearchError::from)?;
-    let policy =
-        rl_core::NonStationaryPolicy::new(rules).map_err(policy_search::SearchError::from)?;
-    let values =
-        rl_core::evaluate_policy(mdp, &policy).map_err(policy_search::SearchError::from)?;
-    Ok(values.v(0).iter().zip(mdp.init()).map(|(v, p)| v * p).sum())
+    Ok(policy_search::policy_value(mdp, actions)?)
 }
 
 /// `mfp gridworld` (module docs): the entry point of the command line and of `mfp reproduce`,
@@ -351,12 +338,8 @@ pub fn run(opts: &GridworldOptions, args: &RunArgs) -> Result<Outcome, CliError>
                 episodes,
                 opts.seed,
                 |_, seed, obs: &mut dyn SearchObserver| {
-                    // The grid of trial i: from the trial's seed, on a stream of its own.
-                    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-                    rng.set_stream(GRID_STREAM);
-                    let grid = params
-                        .sample(&mut rng)
-                        .map_err(policy_search::SearchError::from)?;
+                    let grid =
+                        trial_grid(params, seed).map_err(policy_search::SearchError::from)?;
                     search.run_trial(grid.mdp(), &grid.kernel(), episodes, seed, obs)
                 },
             )?;
@@ -437,20 +420,9 @@ pub fn run(opts: &GridworldOptions, args: &RunArgs) -> Result<Outcome, CliError>
     }
     summary["computed"] = json!(ctx.computed());
     summary["loaded"] = json!(ctx.loaded());
-    summary["claims"] = json!(
-        claims
-            .iter()
-            .map(|c| format!("{}: {}", c.verdict, c.claim))
-            .collect::<Vec<_>>()
-    );
-    Ok(Outcome {
-        experiment: EXPERIMENT,
-        json,
-        summary,
-        claims,
-        figures,
-        complete: true,
-    })
+    Ok(Outcome::complete(
+        EXPERIMENT, json, summary, claims, figures,
+    ))
 }
 
 /// The claims of our gridworld protocol (module docs) next to this run's numbers: on the

@@ -109,7 +109,7 @@ use policy_search::MeanStderr;
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 use rayon::prelude::*;
-use rl_core::persist::{self, Persist};
+use rl_core::persist::Persist;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
 
@@ -119,7 +119,7 @@ use crate::experiment::{
 };
 use crate::gridworld::{GridworldOptions, GridworldResult};
 use crate::plot::{Chart, Series};
-use crate::runs::{self, Claim, Outcome, RunArgs, RunContext, Verdict};
+use crate::runs::{self, Claim, MODEL_EXT, MODELS_DIR, Outcome, RunArgs, RunContext, Verdict};
 
 /// The experiment's name in run folders, manifests and reports.
 pub const EXPERIMENT: &str = "gridworld-irl";
@@ -138,13 +138,6 @@ pub const MAX_DEMOS: usize = 10_000;
 /// "Few demonstrations" in the claims (module docs): the counts `n ≤ FEW_DEMOS` ("5 or
 /// fewer").
 pub const FEW_DEMOS: usize = 5;
-/// The folder of the saved models in a run folder.
-pub const MODELS_DIR: &str = "models";
-/// The extension of a saved model.
-pub const MODEL_EXT: &str = "mfpm";
-/// The random stream of a trial's grid: the one `mfp gridworld` uses, so trial `i` meets the
-/// same grid in both experiments.
-const GRID_STREAM: u64 = 0x6772_6964;
 /// The random stream of a trial's demonstrations.
 const DEMO_STREAM: u64 = 0x6465_6d6f;
 /// Mixed into the run's seed for the tuning trials' seeds (disjoint from the measured ones).
@@ -274,9 +267,8 @@ pub fn entry_features(grid: &Gridworld) -> Vec<f64> {
 
 /// The problem of the trial seeded `seed` on a grid of `params` (module docs, "Grids").
 pub fn problem(params: &ValidGridFamilyParams, seed: u64) -> Result<TrialProblem, CliError> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(GRID_STREAM);
-    let grid = params.sample(&mut rng)?;
+    // The grid `mfp gridworld` draws for this trial seed: trial `i` meets the same grid in both.
+    let grid = crate::gridworld::trial_grid(params, seed)?;
     let fm = grid.mdp();
     let s_n = fm.num_states();
     let mdp = LayeredMdp::from_finite_mdp(fm, s_n, &entry_features(&grid), grid.graph())?;
@@ -761,14 +753,8 @@ fn check_options(opts: &GridworldOptions) -> Result<Setup, CliError> {
             "choosing among several --l2 values needs at least one tuning trial".into(),
         );
     }
-    if let Some(out) = &opts.out
-        && out.exists()
-        && !out.is_dir()
-    {
-        return bad(
-            "--out",
-            format!("{} exists and is not a folder", out.display()),
-        );
+    if let Some(out) = &opts.out {
+        runs::check_out(out)?;
     }
     let grids = opts
         .family
@@ -956,10 +942,6 @@ pub fn run(opts: &GridworldOptions, args: &RunArgs) -> Result<Outcome, CliError>
         "trials": trials,
         "measure": "normalised value (1 = optimal, 0 = uniform random policy)",
         "methods": Value::Object(summary_methods),
-        "claims": claims
-            .iter()
-            .map(|c| format!("{}: {}", c.verdict, c.claim))
-            .collect::<Vec<_>>(),
     });
     let mut figures = Vec::new();
     if let Some(out) = &opts.out {
@@ -973,14 +955,9 @@ pub fn run(opts: &GridworldOptions, args: &RunArgs) -> Result<Outcome, CliError>
         figures = written.write(out, &ctx, clock.elapsed().as_secs_f64())?;
         summary["out"] = json!(out.display().to_string());
     }
-    Ok(Outcome {
-        experiment: EXPERIMENT,
-        json,
-        summary,
-        claims,
-        figures,
-        complete: true,
-    })
+    Ok(Outcome::complete(
+        EXPERIMENT, json, summary, claims, figures,
+    ))
 }
 
 /// `mfp gridworld --irl` without the run-control flags (module docs): the `--json` object and
@@ -1284,20 +1261,10 @@ impl Written<'_> {
         }
 
         // The models of this run only: none left from an earlier run in this folder.
-        let models = out.join(MODELS_DIR);
-        if models.exists() {
-            std::fs::remove_dir_all(&models).map_err(|source| CliError::Io {
-                path: models.clone(),
-                source,
-            })?;
-        }
+        runs::clear_models(out)?;
         for f in self.results {
             for m in &f.models {
-                let path = model_path(out, &m.family, &m.method);
-                persist::save(&path, m).map_err(|e| CliError::Run {
-                    path: path.clone(),
-                    reason: e.to_string(),
-                })?;
+                runs::save_model(&model_path(out, &m.family, &m.method), m)?;
             }
         }
 
@@ -1601,6 +1568,7 @@ fn report(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rl_core::persist;
 
     /// The true reward of both families is `θ*·φ` with `θ*` the entry rewards: the features
     /// can represent it exactly.

@@ -208,8 +208,15 @@ where
     }
 }
 
-fn outcome(o: runs::Outcome, json: bool) -> (serde_json::Value, bool) {
-    (if json { o.json } else { o.summary }, json)
+/// An experiment's result for the terminal: its `--json` object or its summary; an invalid
+/// value named as the config file's key where the run read one.
+fn outcome(
+    result: Result<runs::Outcome, CliError>,
+    run: &runs::RunArgs,
+    json: bool,
+) -> Result<(serde_json::Value, bool), CliError> {
+    let o = result.map_err(|e| runs::name_config_key(e, run.config.as_deref(), None))?;
+    Ok((if json { o.json } else { o.summary }, json))
 }
 
 fn run(cli: Cli, explicit: &[String]) -> Result<(serde_json::Value, bool), CliError> {
@@ -235,27 +242,15 @@ fn run(cli: Cli, explicit: &[String]) -> Result<(serde_json::Value, bool), CliEr
         } => Ok((mfp::grasp::grasp_scene(&object, &out, &opts)?, json)),
         Command::Cartpole { opts, run, json } => {
             let opts = configured(opts, &run, explicit, |m, o| m.out.clone_from(&o.out))?;
-            Ok(outcome(
-                mfp::cartpole::run(&opts, &run)
-                    .map_err(|e| runs::name_config_key(e, run.config.as_deref()))?,
-                json,
-            ))
+            outcome(mfp::cartpole::run(&opts, &run), &run, json)
         }
         Command::Gridworld { opts, run, json } => {
             let opts = configured(opts, &run, explicit, |m, o| m.out.clone_from(&o.out))?;
-            Ok(outcome(
-                mfp::gridworld::run(&opts, &run)
-                    .map_err(|e| runs::name_config_key(e, run.config.as_deref()))?,
-                json,
-            ))
+            outcome(mfp::gridworld::run(&opts, &run), &run, json)
         }
         Command::Grasp { opts, run, json } => {
             let opts = configured(opts, &run, explicit, |m, o| m.out.clone_from(&o.out))?;
-            Ok(outcome(
-                mfp::grasp_experiment::run(&opts, &run)
-                    .map_err(|e| runs::name_config_key(e, run.config.as_deref()))?,
-                json,
-            ))
+            outcome(mfp::grasp_experiment::run(&opts, &run), &run, json)
         }
         Command::Reproduce { opts, json } => {
             let r = mfp::reproduce::reproduce(&opts, explicit)?;

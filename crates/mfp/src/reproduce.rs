@@ -345,20 +345,6 @@ pub fn config_defaults(
     })
 }
 
-/// An experiment's invalid value, named as the key of its section (`cartpole.trials` for the
-/// driver's `--trials`): the preset's values are valid, so such a value came from the file.
-fn name_section_key(e: CliError, experiment: ExperimentName, config: Option<&Path>) -> CliError {
-    match (e, config) {
-        (CliError::Invalid { name, reason }, Some(path)) if name.starts_with("--") => {
-            CliError::Config {
-                path: path.to_path_buf(),
-                message: format!("key `{}.{}`: {reason}", experiment.name(), &name[2..]),
-            }
-        }
-        (e, _) => e,
-    }
-}
-
 /// One experiment's outcome in the report.
 struct Ran {
     experiment: ExperimentName,
@@ -414,12 +400,7 @@ pub fn reproduce(
     let config = effective_config(opts)?;
     let preset = if opts.full { "full" } else { "quick" };
     let out = &opts.out;
-    if out.exists() && !out.is_dir() {
-        return Err(CliError::Invalid {
-            name: "--out",
-            reason: format!("{} exists and is not a folder", out.display()),
-        });
-    }
+    runs::check_out(out)?;
     let config_text = runs::config_text(
         &format!("mfp reproduce --{preset}: the effective config of this run."),
         &config,
@@ -437,7 +418,13 @@ pub fn reproduce(
     for &e in &config.experiments {
         match run_one(e, &config, out, &check) {
             Err(CliError::Checked) => {}
-            Err(err) => return Err(name_section_key(err, e, opts.run.config.as_deref())),
+            Err(err) => {
+                return Err(runs::name_config_key(
+                    err,
+                    opts.run.config.as_deref(),
+                    Some(e.name()),
+                ));
+            }
             Ok(_) => {
                 return Err(CliError::Invalid {
                     name: "experiments",

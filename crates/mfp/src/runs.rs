@@ -53,6 +53,47 @@ pub const MANIFEST: &str = "manifest.json";
 pub const TRIALS_DIR: &str = "trials";
 /// The extension of a stored unit.
 pub const TRIAL_EXT: &str = "trial";
+/// The folder of a run's saved models and policies.
+pub const MODELS_DIR: &str = "models";
+/// The extension of a saved model or policy (an [`rl_core::persist`] file).
+pub const MODEL_EXT: &str = "mfpm";
+
+/// `--out DIR`'s check before anything is written: `DIR` may be missing or a folder, not a
+/// file.
+pub fn check_out(out: &Path) -> Result<(), CliError> {
+    if out.exists() && !out.is_dir() {
+        return Err(CliError::Invalid {
+            name: "--out",
+            reason: format!("{} exists and is not a folder", out.display()),
+        });
+    }
+    Ok(())
+}
+
+/// Removes the folder `dir` and everything in it, if it exists.
+fn remove_dir(dir: &Path) -> Result<(), CliError> {
+    if dir.exists() {
+        std::fs::remove_dir_all(dir).map_err(|source| CliError::Io {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+    }
+    Ok(())
+}
+
+/// Removes `out/models`: what an earlier run in the folder saved, so that after a run the
+/// folder holds that run's models only.
+pub fn clear_models(out: &Path) -> Result<(), CliError> {
+    remove_dir(&out.join(MODELS_DIR))
+}
+
+/// Saves `value` to `path` ([`persist::save`]: atomic), an error naming the file otherwise.
+pub fn save_model<T: Persist>(path: &Path, value: &T) -> Result<(), CliError> {
+    persist::save(path, value).map_err(|e| CliError::Run {
+        path: path.to_path_buf(),
+        reason: format!("cannot save the model: {e}"),
+    })
+}
 
 /// `--shard I/N`: slice `I` (from 0) of `N`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -179,6 +220,33 @@ pub struct Outcome {
     pub figures: Vec<String>,
     /// False for a part of a sharded run (no metrics, figures or report).
     pub complete: bool,
+}
+
+impl Outcome {
+    /// The outcome of a complete run: `summary` gets the claims as `verdict: claim` lines,
+    /// for the terminal.
+    pub fn complete(
+        experiment: &'static str,
+        json: Value,
+        mut summary: Value,
+        claims: Vec<Claim>,
+        figures: Vec<String>,
+    ) -> Outcome {
+        summary["claims"] = json!(
+            claims
+                .iter()
+                .map(|c| format!("{}: {}", c.verdict, c.claim))
+                .collect::<Vec<_>>()
+        );
+        Outcome {
+            experiment,
+            json,
+            summary,
+            claims,
+            figures,
+            complete: true,
+        }
+    }
 }
 
 /// `DIR/manifest.json`.
@@ -337,12 +405,7 @@ impl RunContext {
             }
             return Ok(RunContext::ephemeral());
         };
-        if dir.exists() && !dir.is_dir() {
-            return Err(CliError::Invalid {
-                name: "--out",
-                reason: format!("{} exists and is not a folder", dir.display()),
-            });
-        }
+        check_out(dir)?;
         let fp = fingerprint(config);
         let manifest_path = dir.join(MANIFEST);
         if (args.resume || args.merging) && manifest_path.exists() {
@@ -359,13 +422,7 @@ impl RunContext {
                 });
             }
         } else if !args.resume && !args.merging {
-            let trials = dir.join(TRIALS_DIR);
-            if trials.exists() {
-                std::fs::remove_dir_all(&trials).map_err(|source| CliError::Io {
-                    path: trials.clone(),
-                    source,
-                })?;
-            }
+            remove_dir(&dir.join(TRIALS_DIR))?;
         }
         let manifest = Manifest {
             format: MANIFEST_FORMAT,
@@ -526,16 +583,22 @@ fn config_error(path: &Path, e: impl fmt::Display) -> CliError {
 }
 
 /// An invalid-argument error of a run with `--config FILE`, restated as the file's key: the
-/// drivers name the flag (`--trials`), which may have come from the file (`trials`).
-pub fn name_config_key(e: CliError, config: Option<&Path>) -> CliError {
+/// drivers name the flag (`--trials`), which may have come from the file (`trials`). With a
+/// `section` (`mfp reproduce`'s `[cartpole]`), the key is `section.key` and came from the
+/// file: that command takes no experiment flags, and its presets' values are valid.
+pub fn name_config_key(e: CliError, config: Option<&Path>, section: Option<&str>) -> CliError {
     match (e, config) {
         (CliError::Invalid { name, reason }, Some(path)) if name.starts_with("--") => {
+            let key = &name[2..];
+            let message = match section {
+                Some(section) => format!("key `{section}.{key}`: {reason}"),
+                None => format!(
+                    "key `{key}` (flag {name}, from the file or the command line): {reason}"
+                ),
+            };
             CliError::Config {
                 path: path.to_path_buf(),
-                message: format!(
-                    "key `{}` (flag {name}, from the file or the command line): {reason}",
-                    &name[2..]
-                ),
+                message,
             }
         }
         (e, _) => e,
@@ -837,12 +900,7 @@ pub fn merge_parts(out: &Path, parts: &[PathBuf]) -> Result<Manifest, CliError> 
         }
     }
     check_coverage(parts, &shards)?;
-    if out.exists() && !out.is_dir() {
-        return Err(CliError::Invalid {
-            name: "--out",
-            reason: format!("{} exists and is not a folder", out.display()),
-        });
-    }
+    check_out(out)?;
     let io = |path: &Path| {
         let path = path.to_path_buf();
         move |source| CliError::Io { path, source }

@@ -77,7 +77,7 @@ pub use reps::{
 mod tabular;
 pub use tabular::{
     TabularBellmanFit, TabularMrfSearch, TabularSearchParams, ValidTabularSearchParams,
-    tabular_bellman_error, unit_degree_kernel,
+    policy_value, tabular_bellman_error, unit_degree_kernel,
 };
 // mh re-exports
 mod mh;

@@ -805,11 +805,7 @@ impl TabularMrfSearch {
             }
 
             // The record: the exact value of the executed policy.
-            let rules = (0..horizon)
-                .map(|t| DeterministicPolicy::new(labels, policy[t * n..(t + 1) * n].to_vec()))
-                .collect::<Result<Vec<_>, _>>()?;
-            let values = evaluate_policy(mdp, &NonStationaryPolicy::new(rules)?)?;
-            let value = dot(values.v(0), mdp.init());
+            let value = policy_value(mdp, &policy)?;
             let mut record = EpisodeRecord::new(k, ret, horizon, horizon, false);
             record.tau = Some(tau);
             record.candidates = candidates;
@@ -838,6 +834,27 @@ impl TabularMrfSearch {
 }
 
 /// Index drawn from a discrete distribution given by its (non-negative) weights.
+/// The exact value `Σ_s d₀(s) V^π_0(s)` from the start distribution of the deterministic
+/// non-stationary policy `actions[t * states + s]` (`t < horizon`, the table a
+/// [`crate::ExecutedPolicy::Actions`] reports), by [`evaluate_policy`]. Errors: a table of
+/// another size than `horizon × states` of `mdp`, an action out of range.
+pub fn policy_value(mdp: &FiniteMdp, actions: &[u32]) -> Result<f64, SearchError> {
+    let (n, horizon) = (mdp.num_states(), mdp.horizon());
+    if actions.len() != horizon * n {
+        return Err(SearchError::len(
+            "actions (horizon × states)",
+            horizon * n,
+            actions.len(),
+        ));
+    }
+    let rules = actions
+        .chunks(n.max(1))
+        .map(|row| DeterministicPolicy::new(mdp.num_actions(), row.to_vec()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let values = evaluate_policy(mdp, &NonStationaryPolicy::new(rules)?)?;
+    Ok(values.v(0).iter().zip(mdp.init()).map(|(v, p)| v * p).sum())
+}
+
 fn draw(weights: impl Iterator<Item = f64> + Clone, rng: &mut ChaCha8Rng) -> usize {
     let total: f64 = weights.clone().sum();
     let target = rng.random::<f64>() * total;
