@@ -378,23 +378,9 @@ const GRASP_METHODS: [&str; 6] = [
     "amn-max-margin",
 ];
 
-/// A tiny `mfp grasp`: one procedural mug to train on, another to test on, 2 views, 1 seed.
+/// The tiny `mfp grasp` of `common::TINY_GRASP`, into `out` where given.
 fn tiny_grasp_args(out: Option<&str>) -> Vec<String> {
-    let mut args: Vec<String> = [
-        "grasp",
-        "--train",
-        "procedural:mug:5",
-        "--test",
-        "procedural:mug:1",
-        "--views",
-        "2",
-        "--seeds",
-        "1",
-        "--json",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
+    let mut args: Vec<String> = common::TINY_GRASP.iter().map(|s| s.to_string()).collect();
     if let Some(out) = out {
         args.extend(["--out".to_string(), out.to_string()]);
     }

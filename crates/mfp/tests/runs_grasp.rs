@@ -1,7 +1,7 @@
 //! `mfp grasp` as a run: sharded runs merged byte for byte into the unsharded run,
 //! `--resume` recomputing only a missing test view, and the saved models reused by `mfp plan`
 //! with the grasps and verdicts the run measured. Each test runs the binary on the tiny grasp
-//! config of tests/experiments.rs (one procedural mug to train on, another to test on, 2 views,
+//! config of `common::TINY_GRASP` (one procedural mug to train on, another to test on, 2 views,
 //! 1 noise seed: 2 test views, of which view 0 shows the handle).
 
 use std::path::{Path, PathBuf};
@@ -21,22 +21,10 @@ const METHODS: [&str; 6] = [
 mod common;
 use common::{bytes, json_file, last_json, mfp};
 
-/// The tiny `mfp grasp` of tests/experiments.rs (`tiny_grasp_args`) into `out`, with `extra`.
+/// The tiny `mfp grasp` (`common::TINY_GRASP`) into `out`, with `extra`.
 fn tiny_grasp(out: &Path, extra: &[&str]) -> Value {
-    let mut args = vec![
-        "grasp",
-        "--train",
-        "procedural:mug:5",
-        "--test",
-        "procedural:mug:1",
-        "--views",
-        "2",
-        "--seeds",
-        "1",
-        "--json",
-        "--out",
-        out.to_str().unwrap(),
-    ];
+    let mut args = common::TINY_GRASP.to_vec();
+    args.extend(["--out", out.to_str().unwrap()]);
     args.extend_from_slice(extra);
     last_json(&mfp(&args))
 }

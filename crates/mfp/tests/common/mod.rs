@@ -79,3 +79,18 @@ pub fn tree(root: &Path) -> Vec<PathBuf> {
     out.sort();
     out
 }
+
+/// A tiny `mfp grasp`: one procedural mug to train on, another to test on, 2 views, 1 noise
+/// seed (2 test views, of which view 0 shows the handle).
+pub const TINY_GRASP: [&str; 10] = [
+    "grasp",
+    "--train",
+    "procedural:mug:5",
+    "--test",
+    "procedural:mug:1",
+    "--views",
+    "2",
+    "--seeds",
+    "1",
+    "--json",
+];
